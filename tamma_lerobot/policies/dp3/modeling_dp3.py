@@ -1,0 +1,409 @@
+"""DP3, the 3D Diffusion Policy (Ze et al., RSS 2024), as a LeRobot policy.
+
+A compact PointNet encodes the point cloud into 64 features, a small MLP encodes the robot
+state, and the features of ``n_obs_steps`` observations condition (FiLM) a 1-D temporal U-Net
+that denoises a ``horizon``-long action sequence with DDIM. The model predicts the clean sample
+(``prediction_type="sample"``) and 10 DDIM steps suffice at inference.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections import deque
+
+import torch
+import torch.nn.functional as F
+from diffusers.schedulers.scheduling_ddim import DDIMScheduler
+from torch import Tensor, nn
+
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.policies.utils import populate_queues
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+from .configuration_dp3 import OBS_POINTCLOUD, DP3Config
+
+
+class PointNetEncoderXYZ(nn.Module):
+    """Per-point MLP (Linear + LayerNorm + ReLU), max-pool over points, projection + LayerNorm."""
+
+    def __init__(self, in_channels: int, hidden_dims: tuple[int, ...], out_dim: int):
+        super().__init__()
+        layers: list[nn.Module] = []
+        prev = in_channels
+        for h in hidden_dims:
+            layers += [nn.Linear(prev, h), nn.LayerNorm(h), nn.ReLU()]
+            prev = h
+        self.mlp = nn.Sequential(*layers)
+        self.final_projection = nn.Sequential(nn.Linear(prev, out_dim), nn.LayerNorm(out_dim))
+
+    def forward(self, points: Tensor) -> Tensor:
+        """points (B, N, C) -> features (B, out_dim)."""
+        return self.final_projection(self.mlp(points).amax(dim=1))
+
+
+class DP3ObservationEncoder(nn.Module):
+    """Cloud features (64) concatenated with state features (64) for each observation step."""
+
+    def __init__(self, config: DP3Config):
+        super().__init__()
+        self.in_channels = config.pointcloud_channels
+        self.point_encoder = PointNetEncoderXYZ(
+            self.in_channels, tuple(config.encoder_hidden_dims), config.encoder_output_dim
+        )
+        self.out_dim = config.encoder_output_dim
+        state = config.robot_state_feature
+        self.state_mlp = None
+        if state is not None:
+            dims = [state.shape[0], *config.state_mlp_dims]
+            layers: list[nn.Module] = []
+            for i in range(len(dims) - 1):
+                layers.append(nn.Linear(dims[i], dims[i + 1]))
+                if i < len(dims) - 2:
+                    layers.append(nn.ReLU())
+            self.state_mlp = nn.Sequential(*layers)
+            self.out_dim += dims[-1]
+
+    def forward(self, points: Tensor, state: Tensor | None) -> Tensor:
+        """points (B, N, C>=in_channels), state (B, D) -> (B, out_dim)."""
+        feat = self.point_encoder(points[..., : self.in_channels])
+        if self.state_mlp is not None:
+            feat = torch.cat([feat, self.state_mlp(state)], dim=-1)
+        return feat
+
+
+class SinusoidalPosEmb(nn.Module):
+    def __init__(self, dim: int):
+        super().__init__()
+        self.dim = dim
+
+    def forward(self, x: Tensor) -> Tensor:
+        half = self.dim // 2
+        freqs = torch.exp(torch.arange(half, device=x.device) * -(math.log(10000) / (half - 1)))
+        emb = x.float()[:, None] * freqs[None, :]
+        return torch.cat((emb.sin(), emb.cos()), dim=-1)
+
+
+class Conv1d(nn.Conv1d):
+    """``nn.Conv1d`` that runs small inference batches as one im2col matmul.
+
+    PyTorch's CPU conv1d takes a slow generic path for DP3's short sequences (length <= 16):
+    at batch 1 a single GEMM is 2-3x faster. Weights and results are those of ``nn.Conv1d``;
+    training and large batches use the stock kernel.
+    """
+
+    def forward(self, x: Tensor) -> Tensor:
+        if torch.is_grad_enabled() or x.shape[0] > 8 or self.groups != 1 or self.stride[0] != 1:
+            return super().forward(x)
+        k = self.kernel_size[0]
+        pad = self.padding[0]
+        cols = F.pad(x, (pad, pad)).unfold(2, k, 1)  # (B, C, L, K)
+        cols = cols.permute(0, 2, 1, 3).reshape(x.shape[0], cols.shape[2], -1)
+        out = cols @ self.weight.reshape(self.out_channels, -1).t()
+        if self.bias is not None:
+            out = out + self.bias
+        return out.transpose(1, 2)
+
+
+class Conv1dBlock(nn.Module):
+    """Conv1d -> GroupNorm -> Mish."""
+
+    def __init__(self, in_ch: int, out_ch: int, kernel_size: int, n_groups: int):
+        super().__init__()
+        self.block = nn.Sequential(
+            Conv1d(in_ch, out_ch, kernel_size, padding=kernel_size // 2),
+            nn.GroupNorm(n_groups, out_ch),
+            nn.Mish(),
+        )
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.block(x)
+
+
+class ConditionalResidualBlock1D(nn.Module):
+    """Two conv blocks with FiLM (per-channel scale and bias from the condition) after the first."""
+
+    def __init__(self, in_ch: int, out_ch: int, cond_dim: int, kernel_size: int, n_groups: int):
+        super().__init__()
+        self.conv1 = Conv1dBlock(in_ch, out_ch, kernel_size, n_groups)
+        self.conv2 = Conv1dBlock(out_ch, out_ch, kernel_size, n_groups)
+        self.out_ch = out_ch
+        self.cond_encoder = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * out_ch))
+        self.residual_conv = Conv1d(in_ch, out_ch, 1) if in_ch != out_ch else nn.Identity()
+
+    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
+        out = self.conv1(x)
+        scale, bias = self.cond_encoder(cond).unsqueeze(-1).chunk(2, dim=1)
+        out = self.conv2(scale * out + bias)
+        return out + self.residual_conv(x)
+
+
+class ConditionalUnet1D(nn.Module):
+    """The conditional temporal U-Net of Diffusion Policy / DP3, with 1 or 2 residual blocks per level."""
+
+    def __init__(
+        self,
+        input_dim: int,
+        global_cond_dim: int,
+        diffusion_step_embed_dim: int,
+        down_dims: tuple[int, ...],
+        kernel_size: int,
+        n_groups: int,
+        n_blocks_per_level: int,
+    ):
+        super().__init__()
+        dsed = diffusion_step_embed_dim
+        self.diffusion_step_encoder = nn.Sequential(
+            SinusoidalPosEmb(dsed), nn.Linear(dsed, dsed * 4), nn.Mish(), nn.Linear(dsed * 4, dsed)
+        )
+        cond_dim = dsed + global_cond_dim
+        all_dims = [input_dim, *down_dims]
+        in_out = list(zip(all_dims[:-1], all_dims[1:], strict=True))
+
+        def block(i, o):
+            return ConditionalResidualBlock1D(i, o, cond_dim, kernel_size, n_groups)
+
+        self.down_modules = nn.ModuleList()
+        for ind, (d_in, d_out) in enumerate(in_out):
+            is_last = ind == len(in_out) - 1
+            blocks = [block(d_in, d_out)] + [block(d_out, d_out) for _ in range(n_blocks_per_level - 1)]
+            self.down_modules.append(
+                nn.ModuleList(
+                    [nn.ModuleList(blocks), nn.Conv1d(d_out, d_out, 3, 2, 1) if not is_last else nn.Identity()]
+                )
+            )
+        mid = all_dims[-1]
+        self.mid_modules = nn.ModuleList([block(mid, mid) for _ in range(n_blocks_per_level)])
+        self.up_modules = nn.ModuleList()
+        for d_in, d_out in reversed(in_out[1:]):
+            blocks = [block(d_out * 2, d_in)] + [block(d_in, d_in) for _ in range(n_blocks_per_level - 1)]
+            self.up_modules.append(
+                nn.ModuleList([nn.ModuleList(blocks), nn.ConvTranspose1d(d_in, d_in, 4, 2, 1)])
+            )
+        start = down_dims[0]
+        self.final_conv = nn.Sequential(
+            Conv1dBlock(start, start, kernel_size, n_groups), Conv1d(start, input_dim, 1)
+        )
+
+    def forward(self, sample: Tensor, timestep: Tensor, global_cond: Tensor) -> Tensor:
+        """sample (B, T, A), timestep (B,), global_cond (B, G) -> (B, T, A)."""
+        x = sample.transpose(1, 2)
+        temb = self.diffusion_step_encoder[0](timestep.expand(x.shape[0])).to(global_cond.dtype)
+        cond = torch.cat([self.diffusion_step_encoder[1:](temb), global_cond], dim=-1)
+        skips = []
+        for blocks, down in self.down_modules:
+            for b in blocks:
+                x = b(x, cond)
+            skips.append(x)
+            x = down(x)
+        for b in self.mid_modules:
+            x = b(x, cond)
+        for blocks, up in self.up_modules:
+            x = torch.cat((x, skips.pop()), dim=1)
+            for b in blocks:
+                x = b(x, cond)
+            x = up(x)
+        return self.final_conv(x).transpose(1, 2)
+
+
+class DP3Model(nn.Module):
+    """Encoder + U-Net: everything that learns (and that EMA averages)."""
+
+    def __init__(self, config: DP3Config):
+        super().__init__()
+        self.encoder = DP3ObservationEncoder(config)
+        action_dim = config.action_feature.shape[0]
+        self.unet = ConditionalUnet1D(
+            input_dim=action_dim,
+            global_cond_dim=self.encoder.out_dim * config.n_obs_steps,
+            diffusion_step_embed_dim=config.diffusion_step_embed_dim,
+            down_dims=tuple(config.down_dims),
+            kernel_size=config.kernel_size,
+            n_groups=config.n_groups,
+            n_blocks_per_level=config.n_blocks_per_level,
+        )
+
+    def global_condition(self, points: Tensor, state: Tensor | None) -> Tensor:
+        """points (B, T, N, C), state (B, T, D) or None -> (B, T * F)."""
+        b, t = points.shape[:2]
+        flat_state = state.flatten(0, 1) if state is not None else None
+        return self.encoder(points.flatten(0, 1), flat_state).reshape(b, t * self.encoder.out_dim)
+
+
+def ema_decay(step: int, power: float, inv_gamma: float, min_decay: float, max_decay: float) -> float:
+    """Diffusion Policy's EMA warm-up: decay = 1 - (1 + step / inv_gamma) ** -power, clamped."""
+    step = max(0, step - 1)
+    if step <= 0:
+        return 0.0
+    value = 1 - (1 + step / inv_gamma) ** -power
+    return max(min_decay, min(value, max_decay))
+
+
+class DP3Policy(PreTrainedPolicy):
+    """3D Diffusion Policy. ``forward`` gives the training loss; ``select_action`` runs the
+    receding horizon: one DDIM inference yields ``n_action_steps`` actions that are executed
+    before the next inference."""
+
+    config_class = DP3Config
+    name = "dp3"
+
+    def __init__(self, config: DP3Config, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = DP3Model(config)
+        self.ema_model = None
+        if config.use_ema:
+            self.ema_model = copy.deepcopy(self.model).requires_grad_(False)
+            self.register_buffer("ema_step", torch.zeros((), dtype=torch.long))
+        self.noise_scheduler = DDIMScheduler(
+            num_train_timesteps=config.num_train_timesteps,
+            beta_start=config.beta_start,
+            beta_end=config.beta_end,
+            beta_schedule=config.beta_schedule,
+            clip_sample=config.clip_sample,
+            clip_sample_range=config.clip_sample_range,
+            set_alpha_to_one=config.set_alpha_to_one,
+            steps_offset=0,
+            prediction_type=config.prediction_type,
+        )
+        self.reset()
+
+    # ---- LeRobot API ----------------------------------------------------------------------
+    def get_optim_params(self):
+        return self.model.parameters()
+
+    def reset(self):
+        """Clear observation and action queues; call on every env reset."""
+        self._queues = {
+            OBS_POINTCLOUD: deque(maxlen=self.config.n_obs_steps),
+            ACTION: deque(maxlen=self.config.n_action_steps),
+        }
+        if self.config.robot_state_feature is not None:
+            self._queues[OBS_STATE] = deque(maxlen=self.config.n_obs_steps)
+
+    @torch.no_grad()
+    def update(self):
+        """EMA step; lerobot-train calls this after every optimiser step."""
+        if self.ema_model is None:
+            return
+        self.ema_step += 1
+        c = self.config
+        decay = ema_decay(int(self.ema_step), c.ema_power, c.ema_inv_gamma, c.ema_min_decay, c.ema_max_decay)
+        ema_p = [p for p in self.ema_model.parameters()]
+        p = [q.detach() for q in self.model.parameters()]
+        torch._foreach_lerp_(ema_p, p, 1.0 - decay)
+        for eb, b in zip(self.ema_model.buffers(), self.model.buffers(), strict=True):
+            eb.copy_(b)
+
+    @property
+    def inference_model(self) -> DP3Model:
+        return self.ema_model if self.ema_model is not None else self.model
+
+    def _check_batch(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Validate inputs; an unbatched (N, C) cloud (LeRobot's batch step only batches state
+        and images) gets its batch dimension here."""
+        if OBS_POINTCLOUD not in batch:
+            raise KeyError(
+                f"batch has no '{OBS_POINTCLOUD}' (keys: {sorted(batch)}): feed point clouds, "
+                "e.g. from --env.type=metaworld_pc or the depth-to-point-cloud processor"
+            )
+        state = batch.get(OBS_STATE)
+        if state is not None and not torch.isfinite(state).all():
+            raise ValueError(
+                f"'{OBS_STATE}' contains NaN or inf: check the robot's joint readings or the dataset "
+                "(a NaN state would poison every action)"
+            )
+        points = batch[OBS_POINTCLOUD]
+        if points.ndim == 2:
+            batch = {**batch, OBS_POINTCLOUD: points.unsqueeze(0)}
+        elif points.ndim < 2 or points.shape[-1] < self.model.encoder.in_channels:
+            raise ValueError(
+                f"'{OBS_POINTCLOUD}' has shape {tuple(points.shape)}; expected (B, N, "
+                f"{self.model.encoder.in_channels}) or (N, {self.model.encoder.in_channels})"
+            )
+        return batch
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """Actions (B, n_action_steps, A) starting at the current step.
+
+        With populated queues (inside ``select_action``) the last ``n_obs_steps`` observations are
+        stacked; otherwise the batch must already hold (B, n_obs_steps, ...) or a single step (B, ...)
+        that is repeated.
+        """
+        batch = self._check_batch(batch)
+        if any(len(q) > 0 for k, q in self._queues.items() if k != ACTION):
+            obs = {k: torch.stack(list(self._queues[k]), dim=1) for k in self._queues if k != ACTION}
+        else:
+            obs = {k: batch[k] for k in self._queues if k != ACTION and k in batch}
+            for k, v in obs.items():
+                single = v.ndim == (3 if k == OBS_POINTCLOUD else 2)
+                if single:
+                    obs[k] = v.unsqueeze(1).expand(-1, self.config.n_obs_steps, *v.shape[1:])
+        actions = self.generate_actions(obs[OBS_POINTCLOUD], obs.get(OBS_STATE), noise=noise)
+        start = self.config.n_obs_steps - 1
+        return actions[:, start : start + self.config.n_action_steps]
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """One action (B, A); a new chunk is inferred every ``n_action_steps`` calls."""
+        batch = {k: v for k, v in self._check_batch(batch).items() if k != ACTION}
+        self._queues = populate_queues(self._queues, batch)
+        if len(self._queues[ACTION]) == 0:
+            actions = self.predict_action_chunk(batch, noise=noise)
+            self._queues[ACTION].extend(actions.transpose(0, 1))
+        return self._queues[ACTION].popleft()
+
+    def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
+        """Diffusion loss on a (normalised) training batch."""
+        batch = self._check_batch(batch)
+        c = self.config
+        points = batch[OBS_POINTCLOUD][:, : c.n_obs_steps]
+        state = batch[OBS_STATE][:, : c.n_obs_steps] if OBS_STATE in self._queues else None
+        trajectory = batch[ACTION]
+        if trajectory.shape[1] != c.horizon:
+            raise ValueError(
+                f"action batch has {trajectory.shape[1]} steps but horizon={c.horizon}: the dataset's "
+                "delta timestamps must come from this config (action_delta_indices)"
+            )
+        global_cond = self.model.global_condition(points, state)
+        noise = torch.randn_like(trajectory)
+        timesteps = torch.randint(
+            0, c.num_train_timesteps, (trajectory.shape[0],), device=trajectory.device, dtype=torch.long
+        )
+        noisy = self.noise_scheduler.add_noise(trajectory, noise, timesteps)
+        pred = self.model.unet(noisy, timesteps, global_cond)
+        target = trajectory if c.prediction_type == "sample" else noise
+        loss = F.mse_loss(pred, target, reduction="none")
+        if c.do_mask_loss_for_padding and "action_is_pad" in batch:
+            loss = loss * (~batch["action_is_pad"]).unsqueeze(-1)
+        per_sample = loss.flatten(1).mean(1)
+        out = per_sample.mean() if reduction == "mean" else per_sample
+        return out, {"loss": float(per_sample.mean().detach())}
+
+    # ---- inference ------------------------------------------------------------------------
+    def generate_actions(self, points: Tensor, state: Tensor | None, noise: Tensor | None = None) -> Tensor:
+        """DDIM sampling of a (B, horizon, A) normalised action sequence."""
+        model = self.inference_model
+        c = self.config
+        b = points.shape[0]
+        device = points.device
+        autocast = (
+            torch.autocast("cpu", dtype=torch.bfloat16)
+            if c.use_bf16_autocast_cpu and device.type == "cpu"
+            else torch.autocast(device.type, enabled=False)
+        )
+        with autocast:
+            global_cond = model.global_condition(points, state)
+            action_dim = c.action_feature.shape[0]
+            sample = (
+                noise.to(device)
+                if noise is not None
+                else torch.randn((b, c.horizon, action_dim), device=device, dtype=points.dtype)
+            )
+            self.noise_scheduler.set_timesteps(c.num_inference_steps, device=device)
+            for t in self.noise_scheduler.timesteps:
+                out = model.unet(sample, t.reshape(1).to(device), global_cond)
+                sample = self.noise_scheduler.step(out.float(), t, sample).prev_sample
+        return sample.float()

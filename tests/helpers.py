@@ -1,0 +1,58 @@
+"""Small datasets and configs made locally for tests (no hub, no simulator)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lerobot.configs import FeatureType, PolicyFeature
+
+
+def dp3_features(n_points: int = 64, state_dim: int = 9, action_dim: int = 4, channels: int = 3):
+    inputs = {
+        "observation.pointcloud": PolicyFeature(FeatureType.STATE, (n_points, channels)),
+        "observation.state": PolicyFeature(FeatureType.STATE, (state_dim,)),
+    }
+    outputs = {"action": PolicyFeature(FeatureType.ACTION, (action_dim,))}
+    return inputs, outputs
+
+
+def make_tiny_pointcloud_dataset(
+    root: Path,
+    repo_id: str = "local/tiny_pc",
+    n_episodes: int = 2,
+    n_frames: int = 30,
+    n_points: int = 64,
+    seed: int = 0,
+):
+    """A LeRobotDataset v3 whose actions are a smooth function of a moving point cloud, so that a
+    policy can overfit it: the cloud is a blob translated along a per-episode line and the action
+    is the blob's velocity plus the state."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    features = {
+        "observation.pointcloud": {"dtype": "float32", "shape": (n_points, 3), "names": ["x", "y", "z"]},
+        "observation.state": {"dtype": "float32", "shape": (9,), "names": None},
+        "action": {"dtype": "float32", "shape": (4,), "names": None},
+    }
+    ds = LeRobotDataset.create(repo_id, fps=10, features=features, root=root, robot_type="synthetic", use_videos=False)
+    rng = np.random.default_rng(seed)
+    blob = rng.normal(scale=0.05, size=(n_points, 3)).astype(np.float32)
+    for ep in range(n_episodes):
+        direction = np.array([np.cos(ep), np.sin(ep), 0.1 * ep], dtype=np.float32)
+        for t in range(n_frames):
+            centre = direction * (t / n_frames)
+            state = np.concatenate([centre, centre * 0.5, -centre]).astype(np.float32)
+            action = np.concatenate([direction * 0.5, [np.sin(t / 5.0)]]).astype(np.float32)
+            ds.add_frame(
+                {
+                    "observation.pointcloud": blob + centre,
+                    "observation.state": state,
+                    "action": action,
+                    "task": "move the blob",
+                }
+            )
+        ds.save_episode()
+    ds.finalize()
+    return ds

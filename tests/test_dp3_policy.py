@@ -1,0 +1,191 @@
+"""DP3 policy: architecture against the reference, save/load, receding horizon, learning, errors."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from lerobot.configs import FeatureType, PolicyFeature
+from tamma_lerobot.policies.dp3 import DP3Config, DP3Policy, make_dp3_pre_post_processors
+from tamma_lerobot.policies.dp3.modeling_dp3 import Conv1d, ema_decay
+
+from helpers import dp3_features, make_tiny_pointcloud_dataset
+
+
+def make_policy(preset="simple", n_points=64, **kw) -> DP3Policy:
+    inputs, outputs = dp3_features(n_points=n_points)
+    cfg = DP3Config(preset=preset, device="cpu", input_features=inputs, output_features=outputs, **kw)
+    return DP3Policy(cfg)
+
+
+def n_params(module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+@pytest.mark.parametrize("preset, reference", [("full", 255_138_308), ("simple", 7_439_108)])
+def test_parameter_counts_match_reference(preset, reference):
+    # The reference counts (255.1 M / 7.4 M) are for MetaWorld: 9-d state, 4-d action, xyz clouds.
+    with torch.device("meta"):
+        policy = make_policy(preset, use_ema=False)
+    assert abs(n_params(policy.model) - reference) / reference < 0.01
+    assert n_params(policy.model.encoder) == 63_872
+
+
+def test_fast_conv1d_equals_stock_conv():
+    torch.manual_seed(0)
+    for c_in, c_out, k, length in [(4, 128, 5, 16), (768, 256, 5, 8), (256, 4, 1, 16)]:
+        conv = Conv1d(c_in, c_out, k, padding=k // 2)
+        x = torch.randn(2, c_in, length)
+        with torch.no_grad():
+            fast = conv(x)
+        ref = torch.nn.functional.conv1d(x, conv.weight, conv.bias, padding=k // 2)
+        torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-5)
+
+
+def test_config_without_pointcloud_fails_clearly():
+    cfg = DP3Config(
+        preset="simple",
+        input_features={"observation.state": PolicyFeature(FeatureType.STATE, (9,))},
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (4,))},
+    )
+    with pytest.raises(ValueError, match="observation.pointcloud.*record point clouds"):
+        DP3Policy(cfg)
+
+
+def test_bad_config_values_fail_clearly():
+    with pytest.raises(ValueError, match="num_inference_steps=0"):
+        DP3Config(num_inference_steps=0)
+    with pytest.raises(ValueError, match="unknown DP3 preset"):
+        DP3Config(preset="huge")
+    with pytest.raises(ValueError, match="n_action_steps=16 exceeds"):
+        DP3Config(n_action_steps=16)
+
+
+def test_color_flag_needs_color_cloud():
+    inputs, outputs = dp3_features(channels=3)
+    cfg = DP3Config(preset="simple", use_pc_color=True, input_features=inputs, output_features=outputs)
+    with pytest.raises(ValueError, match="use_pc_color=True"):
+        DP3Policy(cfg)
+
+
+def obs(batch=1, n_points=64, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return {
+        "observation.pointcloud": torch.randn(batch, n_points, 3, generator=g),
+        "observation.state": torch.randn(batch, 9, generator=g),
+    }
+
+
+def test_nan_state_is_rejected():
+    policy = make_policy().eval()
+    o = obs()
+    o["observation.state"][0, 2] = float("nan")
+    with pytest.raises(ValueError, match="NaN"):
+        policy.select_action(o)
+
+
+def test_receding_horizon_infers_once_per_n_action_steps(monkeypatch):
+    policy = make_policy(n_action_steps=8).eval()
+    calls = []
+    original = policy.generate_actions
+
+    def counting(*a, **k):
+        calls.append(1)
+        return original(*a, **k)
+
+    monkeypatch.setattr(policy, "generate_actions", counting)
+    actions = [policy.select_action(obs(seed=i)) for i in range(17)]
+    assert len(calls) == 3  # steps 0, 8 and 16
+    assert all(a.shape == (1, 4) for a in actions)
+    policy.reset()
+    policy.select_action(obs())
+    assert len(calls) == 4
+
+
+def test_chunk_starts_at_current_step():
+    policy = make_policy().eval()
+    noise = torch.randn(1, 16, 4)
+    full = policy.generate_actions(
+        obs()["observation.pointcloud"][:, None].expand(-1, 2, -1, -1),
+        obs()["observation.state"][:, None].expand(-1, 2, -1),
+        noise=noise,
+    )
+    chunk = policy.predict_action_chunk(obs(), noise=noise)
+    torch.testing.assert_close(chunk, full[:, 1:9])
+
+
+def test_ema_follows_reference_schedule():
+    assert ema_decay(1, 0.75, 1.0, 0.0, 0.9999) == 0.0
+    assert ema_decay(2, 0.75, 1.0, 0.0, 0.9999) == pytest.approx(1 - 2**-0.75)
+    assert ema_decay(10**9, 0.75, 1.0, 0.0, 0.9999) == 0.9999
+    policy = make_policy()
+    with torch.no_grad():
+        for p in policy.model.parameters():
+            p.add_(1.0)
+    policy.update()  # first update copies (decay 0)
+    for p, e in zip(policy.model.parameters(), policy.ema_model.parameters(), strict=True):
+        torch.testing.assert_close(p, e)
+    before = [e.clone() for e in policy.ema_model.parameters()]
+    with torch.no_grad():
+        for p in policy.model.parameters():
+            p.add_(1.0)
+    policy.update()
+    d = 1 - 2**-0.75
+    for b, p, e in zip(before, policy.model.parameters(), policy.ema_model.parameters(), strict=True):
+        torch.testing.assert_close(e, d * b + (1 - d) * p)
+    assert int(policy.ema_step) == 2
+
+
+def test_save_load_round_trip_gives_identical_actions(tmp_path):
+    ds = make_tiny_pointcloud_dataset(tmp_path / "ds")
+    policy = make_policy()
+    policy.update()
+    pre, post = make_dp3_pre_post_processors(policy.config, ds.meta.stats)
+    policy.save_pretrained(tmp_path / "ckpt")
+    pre.save_pretrained(tmp_path / "ckpt")
+    post.save_pretrained(tmp_path / "ckpt")
+
+    from lerobot.policies.factory import make_pre_post_processors
+
+    loaded = DP3Policy.from_pretrained(tmp_path / "ckpt")
+    pre2, post2 = make_pre_post_processors(loaded.config, pretrained_path=str(tmp_path / "ckpt"))
+
+    frame = {k: torch.as_tensor(v) for k, v in ds[5].items() if k.startswith("observation.")}
+    outs = []
+    for pol, pr, po in ((policy, pre, post), (loaded, pre2, post2)):
+        pol.eval().reset()
+        torch.manual_seed(123)
+        outs.append(po(pol.select_action(pr(dict(frame)))))
+    torch.testing.assert_close(outs[0], outs[1], rtol=0, atol=0)
+    # the point cloud really was min-max normalised to [-1, 1]
+    normed = pre2(dict(frame))["observation.pointcloud"]
+    assert normed.min() >= -1 - 1e-5 and normed.max() <= 1 + 1e-5
+
+
+def test_loss_falls_when_overfitting_two_episodes(tmp_path):
+    torch.manual_seed(0)
+    ds_meta = make_tiny_pointcloud_dataset(tmp_path / "ds", n_episodes=2, n_frames=24)
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    policy = make_policy(down_dims=(32, 64, 128), use_ema=False)
+    c = policy.config
+    fps = ds_meta.fps
+    delta = {
+        "observation.pointcloud": [i / fps for i in c.observation_delta_indices],
+        "observation.state": [i / fps for i in c.observation_delta_indices],
+        "action": [i / fps for i in c.action_delta_indices],
+    }
+    ds = LeRobotDataset("local/tiny_pc", root=tmp_path / "ds", delta_timestamps=delta)
+    pre, _ = make_dp3_pre_post_processors(c, ds.meta.stats)
+    loader = torch.utils.data.DataLoader(ds, batch_size=16, shuffle=True, drop_last=True)
+    opt = torch.optim.AdamW(policy.get_optim_params(), lr=1e-3)
+    losses = []
+    for _epoch in range(25):
+        for batch in loader:
+            loss, _ = policy.forward(pre(batch))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+    first, last = sum(losses[:5]) / 5, sum(losses[-5:]) / 5
+    assert last < 0.3 * first, (first, last)

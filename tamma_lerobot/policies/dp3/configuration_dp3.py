@@ -52,7 +52,11 @@ class DP3Config(PreTrainedConfig):
         do_mask_loss_for_padding: exclude copy-padded actions from the loss (reference: False).
         use_ema / ema_*: exponential moving average of the weights, updated after every optimiser
             step by lerobot-train's ``update()`` hook; the EMA weights act at inference.
-        use_bf16_autocast_cpu: run inference under bf16 autocast on CPUs that support it.
+        inference_dtype: "float32" (default) or "bfloat16": DDIM sampling with a bf16 copy of the
+            EMA weights, about 2x faster at batch 1 on CPU; training stays float32.
+        cpu_keep_freed_memory: tell glibc to keep freed large blocks for reuse instead of returning
+            them to the OS, which otherwise page-faults ~1 GB of fresh memory every CPU training step
+            (about 40% of a Simple DP3 step on 2 cores). Process-wide; Linux/glibc only.
     """
 
     preset: str = "full"
@@ -102,8 +106,9 @@ class DP3Config(PreTrainedConfig):
     ema_max_decay: float = 0.9999
     ema_min_decay: float = 0.0
 
-    # Inference speed
-    use_bf16_autocast_cpu: bool = False
+    # Speed
+    inference_dtype: str = "float32"
+    cpu_keep_freed_memory: bool = True
 
     # Optimiser and schedule (reference values)
     optimizer_lr: float = 1e-4
@@ -137,6 +142,8 @@ class DP3Config(PreTrainedConfig):
             )
         if self.pointcloud_normalization not in ("min_max", "identity"):
             raise ValueError("pointcloud_normalization must be 'min_max' or 'identity'")
+        if self.inference_dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"inference_dtype must be 'float32' or 'bfloat16', got {self.inference_dtype!r}")
         if self.n_blocks_per_level not in (1, 2):
             raise ValueError("n_blocks_per_level must be 1 (simple) or 2 (full)")
 

@@ -22,6 +22,7 @@ from lerobot.policies.utils import populate_queues
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from .configuration_dp3 import OBS_POINTCLOUD, DP3Config
+from .cpu_memory import keep_freed_memory_for_reuse
 
 
 class PointNetEncoderXYZ(nn.Module):
@@ -32,14 +33,14 @@ class PointNetEncoderXYZ(nn.Module):
         layers: list[nn.Module] = []
         prev = in_channels
         for h in hidden_dims:
-            layers += [nn.Linear(prev, h), nn.LayerNorm(h), nn.ReLU()]
+            layers += [nn.Linear(prev, h), nn.LayerNorm(h), nn.ReLU(inplace=True)]
             prev = h
         self.mlp = nn.Sequential(*layers)
         self.final_projection = nn.Sequential(nn.Linear(prev, out_dim), nn.LayerNorm(out_dim))
 
     def forward(self, points: Tensor) -> Tensor:
         """points (B, N, C) -> features (B, out_dim)."""
-        return self.final_projection(self.mlp(points).amax(dim=1))
+        return self.final_projection(self.mlp(points).max(dim=1).values)
 
 
 class DP3ObservationEncoder(nn.Module):
@@ -267,6 +268,9 @@ class DP3Policy(PreTrainedPolicy):
             steps_offset=0,
             prediction_type=config.prediction_type,
         )
+        self._weights_version = 0
+        if config.cpu_keep_freed_memory:
+            keep_freed_memory_for_reuse()
         self.reset()
 
     # ---- LeRobot API ----------------------------------------------------------------------
@@ -383,27 +387,37 @@ class DP3Policy(PreTrainedPolicy):
         return out, {"loss": float(per_sample.mean().detach())}
 
     # ---- inference ------------------------------------------------------------------------
+    def _low_precision_model(self, dtype: torch.dtype) -> DP3Model:
+        """A cached copy of the inference weights in ``dtype``; refreshed whenever EMA moved.
+
+        Batch-1 DDIM is bound by reading the U-Net's weights ten times per chunk: bf16 halves
+        those bytes (and fits the simple U-Net in a 32 MB L3)."""
+        key = (dtype, int(self.ema_step) if self.ema_model is not None else -1, self._weights_version)
+        if getattr(self, "_lp_key", None) != key:
+            self._lp_model = copy.deepcopy(self.inference_model).to(dtype).eval()
+            self._lp_key = key
+        return self._lp_model
+
+    def load_state_dict(self, *args, **kwargs):
+        self._weights_version += 1
+        return super().load_state_dict(*args, **kwargs)
+
     def generate_actions(self, points: Tensor, state: Tensor | None, noise: Tensor | None = None) -> Tensor:
         """DDIM sampling of a (B, horizon, A) normalised action sequence."""
-        model = self.inference_model
         c = self.config
+        dtype = torch.bfloat16 if c.inference_dtype == "bfloat16" else torch.float32
+        model = self.inference_model if dtype == torch.float32 else self._low_precision_model(dtype)
         b = points.shape[0]
         device = points.device
-        autocast = (
-            torch.autocast("cpu", dtype=torch.bfloat16)
-            if c.use_bf16_autocast_cpu and device.type == "cpu"
-            else torch.autocast(device.type, enabled=False)
+        global_cond = model.global_condition(points.to(dtype), None if state is None else state.to(dtype))
+        action_dim = c.action_feature.shape[0]
+        sample = (
+            noise.to(device=device, dtype=torch.float32)
+            if noise is not None
+            else torch.randn((b, c.horizon, action_dim), device=device, dtype=torch.float32)
         )
-        with autocast:
-            global_cond = model.global_condition(points, state)
-            action_dim = c.action_feature.shape[0]
-            sample = (
-                noise.to(device)
-                if noise is not None
-                else torch.randn((b, c.horizon, action_dim), device=device, dtype=points.dtype)
-            )
-            self.noise_scheduler.set_timesteps(c.num_inference_steps, device=device)
-            for t in self.noise_scheduler.timesteps:
-                out = model.unet(sample, t.reshape(1).to(device), global_cond)
-                sample = self.noise_scheduler.step(out.float(), t, sample).prev_sample
-        return sample.float()
+        self.noise_scheduler.set_timesteps(c.num_inference_steps, device=device)
+        for t in self.noise_scheduler.timesteps:
+            out = model.unet(sample.to(dtype), t.reshape(1).to(device), global_cond)
+            sample = self.noise_scheduler.step(out.float(), t, sample).prev_sample
+        return sample

@@ -189,3 +189,39 @@ def test_loss_falls_when_overfitting_two_episodes(tmp_path):
             losses.append(loss.item())
     first, last = sum(losses[:5]) / 5, sum(losses[-5:]) / 5
     assert last < 0.3 * first, (first, last)
+
+
+def test_fast_transposed_conv_equals_stock():
+    from tamma_lerobot.policies.dp3.modeling_dp3 import ConvTranspose1d
+
+    torch.manual_seed(0)
+    up = ConvTranspose1d(64, 64, 4, 2, 1)
+    x = torch.randn(1, 64, 8)
+    with torch.no_grad():
+        fast = up(x)
+    ref = torch.nn.functional.conv_transpose1d(x, up.weight, up.bias, stride=2, padding=1)
+    torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-5)
+
+
+def test_precomputed_film_matches_per_step_condition():
+    policy = make_policy().eval()
+    unet = policy.model.unet
+    g = torch.randn(2, 256)
+    x = torch.randn(2, 16, 4)
+    ts = torch.tensor([90, 50, 10])
+    films = unet.films(ts, g)
+    with torch.no_grad():
+        for i, t in enumerate(ts):
+            a = unet(x, t.reshape(1), g)
+            b = unet(x, t, None, films=[f[i] for f in films])
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_bf16_inference_stays_close_to_fp32():
+    policy = make_policy().eval()
+    o = {k: v for k, v in obs().items()}
+    noise = torch.randn(1, 16, 4)
+    a32 = policy.predict_action_chunk(o, noise=noise)
+    policy.config.inference_dtype = "bfloat16"
+    a16 = policy.predict_action_chunk(o, noise=noise)
+    assert (a32 - a16).abs().max() < 0.05

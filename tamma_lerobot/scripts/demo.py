@@ -63,7 +63,35 @@ def record(cfg, out: Path) -> Path:
     return root
 
 
-def train(cfg, out: Path, dataset_root: Path) -> Path:
+def pointcloud_view(cfg, out: Path, dataset_root: Path) -> tuple[str, Path]:
+    """A copy of the dataset without its RGB video, made with LeRobot's own ``lerobot-edit-dataset``.
+
+    LeRobot decodes every video stream for every training sample (~40 ms per sample here), even
+    for a policy that never looks at images; DP3 reads only clouds and state, so it trains on
+    this view and a batch of 128 loads in milliseconds instead of ~5 s.
+    """
+    repo_id = f"{cfg.repo_id}_pc"
+    root = out / "dataset_pc"
+    if (root / "meta" / "info.json").exists():
+        return repo_id, root
+    info = json.loads((dataset_root / "meta" / "info.json").read_text())
+    videos = [k for k, v in info["features"].items() if v["dtype"] == "video"]
+    if not videos:
+        return cfg.repo_id, dataset_root
+    cmd = [
+        _bin("lerobot-edit-dataset"),
+        f"--repo_id={cfg.repo_id}",
+        f"--root={dataset_root}",
+        f"--new_repo_id={repo_id}",
+        f"--new_root={root}",
+        "--operation.type=remove_feature",
+        f"--operation.feature_names={json.dumps(videos)}",
+    ]
+    _run(cmd, out / "edit_dataset.log")
+    return repo_id, root
+
+
+def train(cfg, out: Path, repo_id: str, dataset_root: Path) -> Path:
     train_dir = out / "train"
     ckpt = train_dir / "checkpoints" / "last" / "pretrained_model"
     if (ckpt / "model.safetensors").exists():
@@ -79,7 +107,7 @@ def train(cfg, out: Path, dataset_root: Path) -> Path:
         f"--policy.device={t.device}",
         "--policy.push_to_hub=false",
         f"--policy.num_inference_steps={t.num_inference_steps}",
-        f"--dataset.repo_id={cfg.repo_id}",
+        f"--dataset.repo_id={repo_id}",
         f"--dataset.root={dataset_root}",
         f"--steps={t.steps}",
         f"--batch_size={t.batch_size}",
@@ -133,7 +161,8 @@ def main(argv: list[str] | None = None) -> None:
     started = time.perf_counter()
 
     dataset_root = record(cfg, out)
-    ckpt = train(cfg, out, dataset_root)
+    train_repo_id, train_root = pointcloud_view(cfg, out, dataset_root)
+    ckpt = train(cfg, out, train_repo_id, train_root)
     info = evaluate(cfg, out, ckpt)
 
     rrd = None

@@ -94,16 +94,31 @@ class Conv1d(nn.Conv1d):
     """
 
     def forward(self, x: Tensor) -> Tensor:
-        if torch.is_grad_enabled() or x.shape[0] > 8 or self.groups != 1 or self.stride[0] != 1:
+        if torch.is_grad_enabled() or x.shape[0] > 8 or self.groups != 1 or self.dilation[0] != 1:
             return super().forward(x)
         k = self.kernel_size[0]
         pad = self.padding[0]
-        cols = F.pad(x, (pad, pad)).unfold(2, k, 1)  # (B, C, L, K)
+        cols = F.pad(x, (pad, pad)).unfold(2, k, self.stride[0])  # (B, C, L_out, K)
         cols = cols.permute(0, 2, 1, 3).reshape(x.shape[0], cols.shape[2], -1)
         out = cols @ self.weight.reshape(self.out_channels, -1).t()
         if self.bias is not None:
             out = out + self.bias
         return out.transpose(1, 2)
+
+
+class ConvTranspose1d(nn.ConvTranspose1d):
+    """``nn.ConvTranspose1d`` whose small inference batches run as one matmul + overlap-add
+    (``F.fold``); CPU's generic transposed-conv kernel is ~5x slower at DP3's sizes."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        if torch.is_grad_enabled() or x.shape[0] > 8 or self.groups != 1 or self.output_padding[0] != 0:
+            return super().forward(x)
+        b, c, length = x.shape
+        k, stride, pad = self.kernel_size[0], self.stride[0], self.padding[0]
+        cols = (x.transpose(1, 2) @ self.weight.reshape(c, -1)).transpose(1, 2)  # (B, O*K, L)
+        out_len = (length - 1) * stride - 2 * pad + k
+        out = F.fold(cols, (1, out_len), (1, k), stride=(1, stride), padding=(0, pad)).squeeze(2)
+        return out + self.bias[:, None] if self.bias is not None else out
 
 
 class Conv1dBlock(nn.Module):
@@ -132,9 +147,10 @@ class ConditionalResidualBlock1D(nn.Module):
         self.cond_encoder = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * out_ch))
         self.residual_conv = Conv1d(in_ch, out_ch, 1) if in_ch != out_ch else nn.Identity()
 
-    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
+    def forward(self, x: Tensor, film: Tensor) -> Tensor:
+        """``film`` is ``cond_encoder(cond)`` (B, 2 * out_ch), computed by the U-Net."""
         out = self.conv1(x)
-        scale, bias = self.cond_encoder(cond).unsqueeze(-1).chunk(2, dim=1)
+        scale, bias = film.unsqueeze(-1).chunk(2, dim=1)
         out = self.conv2(scale * out + bias)
         return out + self.residual_conv(x)
 
@@ -170,7 +186,7 @@ class ConditionalUnet1D(nn.Module):
             blocks = [block(d_in, d_out)] + [block(d_out, d_out) for _ in range(n_blocks_per_level - 1)]
             self.down_modules.append(
                 nn.ModuleList(
-                    [nn.ModuleList(blocks), nn.Conv1d(d_out, d_out, 3, 2, 1) if not is_last else nn.Identity()]
+                    [nn.ModuleList(blocks), Conv1d(d_out, d_out, 3, 2, 1) if not is_last else nn.Identity()]
                 )
             )
         mid = all_dims[-1]
@@ -179,30 +195,60 @@ class ConditionalUnet1D(nn.Module):
         for d_in, d_out in reversed(in_out[1:]):
             blocks = [block(d_out * 2, d_in)] + [block(d_in, d_in) for _ in range(n_blocks_per_level - 1)]
             self.up_modules.append(
-                nn.ModuleList([nn.ModuleList(blocks), nn.ConvTranspose1d(d_in, d_in, 4, 2, 1)])
+                nn.ModuleList([nn.ModuleList(blocks), ConvTranspose1d(d_in, d_in, 4, 2, 1)])
             )
         start = down_dims[0]
         self.final_conv = nn.Sequential(
             Conv1dBlock(start, start, kernel_size, n_groups), Conv1d(start, input_dim, 1)
         )
 
-    def forward(self, sample: Tensor, timestep: Tensor, global_cond: Tensor) -> Tensor:
-        """sample (B, T, A), timestep (B,), global_cond (B, G) -> (B, T, A)."""
+    def blocks(self) -> list[ConditionalResidualBlock1D]:
+        """Residual blocks in the order ``forward`` visits them."""
+        out = [b for blocks, _ in self.down_modules for b in blocks]
+        out += list(self.mid_modules)
+        return out + [b for blocks, _ in self.up_modules for b in blocks]
+
+    def films(self, timestep: Tensor, global_cond: Tensor) -> list[Tensor]:
+        """FiLM parameters of every block for each (timestep, condition) pair.
+
+        timestep (K,), global_cond (B, G) -> per block (K, B, 2C). They do not depend on the noisy
+        sample, so DDIM computes all of them for all its steps in one matmul per block instead
+        of re-reading the FiLM weights at every step.
+        """
+        k, b = timestep.shape[0], global_cond.shape[0]
+        temb = self.diffusion_step_encoder[0](timestep).to(global_cond.dtype)
+        temb = self.diffusion_step_encoder[1:](temb)
+        cond = torch.cat(
+            [temb[:, None].expand(k, b, -1), global_cond[None].expand(k, b, -1)], dim=-1
+        ).reshape(k * b, -1)
+        return [blk.cond_encoder(cond).reshape(k, b, -1) for blk in self.blocks()]
+
+    def forward(
+        self, sample: Tensor, timestep: Tensor, global_cond: Tensor | None, films: list[Tensor] | None = None
+    ) -> Tensor:
+        """sample (B, T, A), timestep (B,) or (1,), global_cond (B, G) -> (B, T, A).
+
+        With ``films`` (per block (B, 2C), from :meth:`films`) the condition is not recomputed."""
         x = sample.transpose(1, 2)
-        temb = self.diffusion_step_encoder[0](timestep.expand(x.shape[0])).to(global_cond.dtype)
-        cond = torch.cat([self.diffusion_step_encoder[1:](temb), global_cond], dim=-1)
+        if films is None:
+            b = x.shape[0]
+            t = timestep.expand(b) if timestep.shape[0] == 1 else timestep
+            temb = self.diffusion_step_encoder[0](t).to(global_cond.dtype)
+            cond = torch.cat([self.diffusion_step_encoder[1:](temb), global_cond], dim=-1)
+            films = [blk.cond_encoder(cond) for blk in self.blocks()]
+        film = iter(films)
         skips = []
         for blocks, down in self.down_modules:
-            for b in blocks:
-                x = b(x, cond)
+            for blk in blocks:
+                x = blk(x, next(film))
             skips.append(x)
             x = down(x)
-        for b in self.mid_modules:
-            x = b(x, cond)
+        for blk in self.mid_modules:
+            x = blk(x, next(film))
         for blocks, up in self.up_modules:
             x = torch.cat((x, skips.pop()), dim=1)
-            for b in blocks:
-                x = b(x, cond)
+            for blk in blocks:
+                x = blk(x, next(film))
             x = up(x)
         return self.final_conv(x).transpose(1, 2)
 
@@ -417,7 +463,9 @@ class DP3Policy(PreTrainedPolicy):
             else torch.randn((b, c.horizon, action_dim), device=device, dtype=torch.float32)
         )
         self.noise_scheduler.set_timesteps(c.num_inference_steps, device=device)
-        for t in self.noise_scheduler.timesteps:
-            out = model.unet(sample.to(dtype), t.reshape(1).to(device), global_cond)
+        timesteps = self.noise_scheduler.timesteps
+        films = model.unet.films(timesteps.to(device), global_cond)
+        for i, t in enumerate(timesteps):
+            out = model.unet(sample.to(dtype), t, None, films=[f[i] for f in films])
             sample = self.noise_scheduler.step(out.float(), t, sample).prev_sample
         return sample

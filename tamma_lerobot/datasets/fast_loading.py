@@ -1,0 +1,155 @@
+"""Faster frame loading for LeRobot datasets whose columns are all numeric arrays.
+
+LeRobot 0.6.1 reads each frame through ``datasets``' Python formatter: every value becomes
+Python floats (``to_pylist``) and then a ``torch.tensor``. For a (512, 3) point cloud with two
+observation steps that costs ~21 ms per sample on our 2-core CPU, i.e. ~2.7 s per batch of 128
+-- four times the DP3 training step itself. Arrow's own torch formatter converts the same
+columns zero-copy through numpy.
+
+:func:`install` wraps ``DatasetReader._load_hf_dataset`` so that datasets without image or
+language columns use ``set_format("torch")`` instead of LeRobot's Python transform. Datasets with
+image-typed columns, or any other non-numeric column, keep LeRobot's path untouched. The items are
+identical (``tests/test_fast_loading.py``). Set ``TAMMA_FAST_LOADING=0`` to disable.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+_NUMERIC = {"float32", "float64", "int64", "int32", "int16", "int8", "uint8", "bool", "float16"}
+
+
+def _all_numeric(features) -> bool:
+    import datasets as hfds
+
+    for feat in features.values():
+        if isinstance(feat, hfds.Value):
+            if feat.dtype not in _NUMERIC:
+                return False
+        elif isinstance(feat, (hfds.Array2D, hfds.Array3D, hfds.Array4D, hfds.Array5D)):
+            if feat.dtype not in _NUMERIC:
+                return False
+        elif isinstance(feat, (hfds.Sequence, hfds.List)) if hasattr(hfds, "List") else isinstance(feat, hfds.Sequence):
+            inner = getattr(feat, "feature", None)
+            if not (isinstance(inner, hfds.Value) and inner.dtype in _NUMERIC):
+                return False
+        else:  # Image, strings, nested dicts...
+            return False
+    return True
+
+
+FORMAT_NAME = "tamma_torch_rows"
+
+
+def _register_formatter() -> None:
+    """A torch formatter that returns batches and columns as lists of per-row tensors, the shape
+    LeRobot's reader expects from its own transform (it ``torch.stack``s them)."""
+    from datasets.formatting import _register_formatter as register, get_format_type_from_alias
+    from datasets.formatting.torch_formatter import TorchFormatter
+
+    try:
+        get_format_type_from_alias(FORMAT_NAME)
+        from datasets.formatting import _FORMAT_TYPES
+
+        if FORMAT_NAME in _FORMAT_TYPES:
+            return
+    except Exception:  # noqa: BLE001 - older datasets versions
+        pass
+
+    class TorchRowsFormatter(TorchFormatter):
+        def format_column(self, pa_table):
+            col = super().format_column(pa_table)
+            return list(col.unbind(0)) if hasattr(col, "unbind") else col
+
+        def format_batch(self, pa_table):
+            batch = super().format_batch(pa_table)
+            return {k: list(v.unbind(0)) if hasattr(v, "unbind") else v for k, v in batch.items()}
+
+    register(TorchRowsFormatter, FORMAT_NAME)
+
+
+def fast_format(hf_dataset):
+    """Switch an all-numeric HF dataset to Arrow's torch conversion; leave others as they are."""
+    if _all_numeric(hf_dataset.features):
+        _register_formatter()
+        hf_dataset.set_format(FORMAT_NAME)
+    return hf_dataset
+
+
+_CACHE_LIMIT_BYTES = 4 << 30
+
+
+def _column_cache(reader) -> dict | None:
+    """All numeric columns of the (selected) dataset as torch tensors, built once per process.
+
+    LeRobot re-creates a ``datasets`` column view (deep-copying the feature spec) for every key of
+    every sample; for datasets that fit in memory, indexing one tensor per key is ~100x cheaper."""
+    cache = getattr(reader, "_tamma_columns", None)
+    if cache is not None:
+        return cache or None
+    ds = reader.hf_dataset
+    cache = {}
+    if ds is not None and ds.format.get("type") == FORMAT_NAME:
+        table = ds.with_format("torch")
+        total = 0
+        for key in ds.column_names:
+            col = table[key][:]
+            if not hasattr(col, "nbytes"):
+                cache = {}
+                break
+            total += col.nbytes
+            if total > _CACHE_LIMIT_BYTES:
+                cache = {}
+                break
+            cache[key] = col
+    reader._tamma_columns = cache
+    return cache or None
+
+
+class _WorkerHook:
+    """Stored on each patched reader: unpickling it in a DataLoader worker (spawned, so without
+    our plugin imported) re-installs the patch and the formatter before the worker reads data."""
+
+    def __getstate__(self):
+        return {}
+
+    def __setstate__(self, state):
+        install()
+        _register_formatter()
+
+
+def install() -> bool:
+    if os.environ.get("TAMMA_FAST_LOADING", "1") == "0":
+        return False
+    from lerobot.datasets import dataset_reader
+
+    cls = dataset_reader.DatasetReader
+    original = cls._load_hf_dataset
+    if getattr(original, "_tamma_fast", False):
+        return True
+
+    @functools.wraps(original)
+    def _load_hf_dataset(self):
+        self._tamma_worker_hook = _WorkerHook()
+        return fast_format(original(self))
+
+    original_query = cls._query_hf_dataset
+
+    @functools.wraps(original_query)
+    def _query_hf_dataset(self, query_indices):
+        cache = _column_cache(self)
+        if cache is None:
+            return original_query(self, query_indices)
+        result = {}
+        for key, q_idx in query_indices.items():
+            if key in self._meta.video_keys:
+                continue
+            rel = q_idx if self._absolute_to_relative_idx is None else [self._absolute_to_relative_idx[i] for i in q_idx]
+            result[key] = cache[key][rel]
+        return result
+
+    _load_hf_dataset._tamma_fast = True
+    cls._load_hf_dataset = _load_hf_dataset
+    cls._query_hf_dataset = _query_hf_dataset
+    return True

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import time
@@ -42,6 +43,9 @@ from tamma_lerobot.envs.metaworld_pc import (
 
 ROBOT_TYPE = "sawyer"
 SIDECAR_NAME = "pointcloud.json"
+
+# SVT-AV1 (the video encoder) prints its whole configuration per episode at info level.
+os.environ.setdefault("SVT_LOG", "1")
 
 
 class RecordError(RuntimeError):

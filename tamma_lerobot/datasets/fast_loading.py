@@ -77,7 +77,7 @@ def fast_format(hf_dataset):
     return hf_dataset
 
 
-_CACHE_LIMIT_BYTES = 4 << 30
+_CACHE_LIMIT_BYTES = 1 << 30  # per process (each DataLoader worker keeps its own)
 
 
 def _column_cache(reader) -> dict | None:

@@ -169,6 +169,11 @@ def main():
     bf.load_state_dict(simple.state_dict())
     bf_ms, bf_p95 = inference(bf, repeats=args.repeats)
     rows.append(("Simple DP3, ours bf16 weights", bf_ms, bf_p95, f"{base_ms / bf_ms:.2f}x vs stock"))
+    for dtype in ("float32", "bfloat16"):
+        ts = dp3("simple", inference_dtype=dtype, inference_backend="torchscript")
+        ts.load_state_dict(simple.state_dict())
+        t_ms, t_p95 = inference(ts, repeats=args.repeats)
+        rows.append((f"Simple DP3, ours {dtype} + TorchScript", t_ms, t_p95, f"{base_ms / t_ms:.2f}x vs stock"))
     try:
         d_ms, d_p95 = diffusion_inference(args.repeats)
         rows.append(("LeRobot diffusion (image, 128/256/384, DDIM 10)", d_ms, d_p95, f"{d_ms / ours_ms:.2f}x ours' time"))

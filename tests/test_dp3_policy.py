@@ -225,3 +225,21 @@ def test_bf16_inference_stays_close_to_fp32():
     policy.config.inference_dtype = "bfloat16"
     a16 = policy.predict_action_chunk(o, noise=noise)
     assert (a32 - a16).abs().max() < 0.05
+
+
+def test_torchscript_backend_matches_eager_and_follows_weights():
+    policy = make_policy(down_dims=(32, 64, 128)).eval()
+    o = obs()
+    noise = torch.randn(1, 16, 4)
+    eager = policy.predict_action_chunk(o, noise=noise)
+    policy.config.inference_backend = "torchscript"
+    traced = policy.predict_action_chunk(o, noise=noise)
+    torch.testing.assert_close(traced, eager, rtol=1e-4, atol=1e-5)
+    with torch.no_grad():
+        for p in policy.model.parameters():
+            p.mul_(0.5)
+    policy.update()  # EMA copies the new weights: the traced copy must be rebuilt
+    policy.config.inference_backend = "eager"
+    eager2 = policy.predict_action_chunk(o, noise=noise)
+    policy.config.inference_backend = "torchscript"
+    torch.testing.assert_close(policy.predict_action_chunk(o, noise=noise), eager2, rtol=1e-4, atol=1e-5)

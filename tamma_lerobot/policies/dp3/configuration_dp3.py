@@ -54,6 +54,8 @@ class DP3Config(PreTrainedConfig):
             step by lerobot-train's ``update()`` hook; the EMA weights act at inference.
         inference_dtype: "float32" (default) or "bfloat16": DDIM sampling with a bf16 copy of the
             EMA weights, about 2x faster at batch 1 on CPU; training stays float32.
+        inference_backend: "eager" (default) or "torchscript": DDIM steps run a traced and frozen
+            copy of the U-Net (rebuilt when the weights or batch size change); less per-op overhead.
         cpu_keep_freed_memory: tell glibc to keep freed large blocks for reuse instead of returning
             them to the OS, which otherwise page-faults ~1 GB of fresh memory every CPU training step
             (about 40% of a Simple DP3 step on 2 cores). Process-wide; Linux/glibc only.
@@ -108,6 +110,7 @@ class DP3Config(PreTrainedConfig):
 
     # Speed
     inference_dtype: str = "float32"
+    inference_backend: str = "eager"
     cpu_keep_freed_memory: bool = True
 
     # Optimiser and schedule (reference values)
@@ -144,6 +147,8 @@ class DP3Config(PreTrainedConfig):
             raise ValueError("pointcloud_normalization must be 'min_max' or 'identity'")
         if self.inference_dtype not in ("float32", "bfloat16"):
             raise ValueError(f"inference_dtype must be 'float32' or 'bfloat16', got {self.inference_dtype!r}")
+        if self.inference_backend not in ("eager", "torchscript"):
+            raise ValueError(f"inference_backend must be 'eager' or 'torchscript', got {self.inference_backend!r}")
         if self.n_blocks_per_level not in (1, 2):
             raise ValueError("n_blocks_per_level must be 1 (simple) or 2 (full)")
 

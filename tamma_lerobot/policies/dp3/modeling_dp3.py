@@ -253,6 +253,17 @@ class ConditionalUnet1D(nn.Module):
         return self.final_conv(x).transpose(1, 2)
 
 
+class _UnetWithFilm(nn.Module):
+    """``unet(sample, films)`` with tensor-only arguments, for tracing."""
+
+    def __init__(self, unet: ConditionalUnet1D):
+        super().__init__()
+        self.unet = unet
+
+    def forward(self, sample: Tensor, *films: Tensor) -> Tensor:
+        return self.unet(sample, sample.new_zeros(1), None, films=list(films))
+
+
 class DP3Model(nn.Module):
     """Encoder + U-Net: everything that learns (and that EMA averages)."""
 
@@ -335,6 +346,7 @@ class DP3Policy(PreTrainedPolicy):
     @torch.no_grad()
     def update(self):
         """EMA step; lerobot-train calls this after every optimiser step."""
+        self._weights_version += 1  # invalidates cached low-precision / traced inference copies
         if self.ema_model is None:
             return
         self.ema_step += 1
@@ -438,7 +450,7 @@ class DP3Policy(PreTrainedPolicy):
 
         Batch-1 DDIM is bound by reading the U-Net's weights ten times per chunk: bf16 halves
         those bytes (and fits the simple U-Net in a 32 MB L3)."""
-        key = (dtype, int(self.ema_step) if self.ema_model is not None else -1, self._weights_version)
+        key = (dtype, self._weights_version)
         if getattr(self, "_lp_key", None) != key:
             self._lp_model = copy.deepcopy(self.inference_model).to(dtype).eval()
             self._lp_key = key
@@ -447,6 +459,19 @@ class DP3Policy(PreTrainedPolicy):
     def load_state_dict(self, *args, **kwargs):
         self._weights_version += 1
         return super().load_state_dict(*args, **kwargs)
+
+    def _frozen_unet_step(self, model: DP3Model, sample: Tensor, films: list[Tensor]):
+        """The U-Net with precomputed FiLM, traced and frozen by TorchScript for this batch size,
+        dtype and set of weights: constant-folded weights and fused ops cut the per-op overhead
+        that dominates batch-1 CPU inference. Same arithmetic as the eager module."""
+        key = (id(model), sample.shape, sample.dtype, sample.device, self._weights_version)
+        if getattr(self, "_jit_key", None) != key:
+            step = _UnetWithFilm(model.unet).eval()
+            with torch.no_grad():
+                traced = torch.jit.trace(step, (sample, *films), check_trace=False)
+                self._jit_step = torch.jit.freeze(traced)
+            self._jit_key = key
+        return self._jit_step
 
     def generate_actions(self, points: Tensor, state: Tensor | None, noise: Tensor | None = None) -> Tensor:
         """DDIM sampling of a (B, horizon, A) normalised action sequence."""
@@ -465,7 +490,17 @@ class DP3Policy(PreTrainedPolicy):
         self.noise_scheduler.set_timesteps(c.num_inference_steps, device=device)
         timesteps = self.noise_scheduler.timesteps
         films = model.unet.films(timesteps.to(device), global_cond)
+        if c.inference_backend == "torchscript" and not torch.is_grad_enabled():
+            step = self._frozen_unet_step(model, sample.to(dtype), [f[0] for f in films])
+
+            def unet(x, i):
+                return step(x, *[f[i] for f in films])
+        else:
+
+            def unet(x, i):
+                return model.unet(x, timesteps[i], None, films=[f[i] for f in films])
+
         for i, t in enumerate(timesteps):
-            out = model.unet(sample.to(dtype), t, None, films=[f[i] for f in films])
+            out = unet(sample.to(dtype), i)
             sample = self.noise_scheduler.step(out.float(), t, sample).prev_sample
         return sample

@@ -2,9 +2,9 @@
 seconds per step, peak memory; against baselines measured in the same run.
 
 Baselines, same process, same threads:
-- "stock": our DP3 with the fast paths switched off (stock ``nn.Conv1d``/``nn.ConvTranspose1d``,
-  the condition recomputed at every DDIM step, glibc defaults), i.e. what a plain PyTorch port of
-  the reference code does;
+- "stock": our DP3 with the inference fast paths switched off (stock ``nn.Conv1d``/
+  ``nn.ConvTranspose1d``, the condition recomputed at every DDIM step), i.e. what a plain PyTorch
+  port of the reference code does (the glibc heap setting stays on: it does not affect inference);
 - LeRobot's built-in ``diffusion`` policy (image-based) with the same horizon, 10 DDIM steps.
 
     python benchmarks/bench_dp3_speed.py [--repeats 15] [--no-write] [--skip-full]
@@ -50,7 +50,7 @@ def dp3(preset: str, n_points: int = 512, **kw) -> DP3Policy:
 @contextlib.contextmanager
 def stock_modules():
     """Disable our fast paths: stock conv forwards and per-step condition recomputation."""
-    saved = (m.Conv1d.forward, m.ConvTranspose1d.forward, m.ConditionalUnet1D.films)
+    saved = (m.Conv1d.forward, m.ConvTranspose1d.forward)
     m.Conv1d.forward = torch.nn.Conv1d.forward
     m.ConvTranspose1d.forward = torch.nn.ConvTranspose1d.forward
     orig_gen = m.DP3Policy.generate_actions
@@ -69,7 +69,7 @@ def stock_modules():
     try:
         yield
     finally:
-        m.Conv1d.forward, m.ConvTranspose1d.forward, m.ConditionalUnet1D.films = saved
+        m.Conv1d.forward, m.ConvTranspose1d.forward = saved
         m.DP3Policy.generate_actions = orig_gen
 
 

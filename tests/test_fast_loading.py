@@ -1,5 +1,6 @@
 """Our faster frame loading must return exactly what LeRobot's own reader returns."""
 
+import pytest
 import torch
 
 from lerobot.datasets import dataset_reader
@@ -15,19 +16,24 @@ DELTA = {
 }
 
 
-def items(root, n=25):
-    ds = LeRobotDataset("local/tiny_pc", root=root, delta_timestamps=DELTA)
+def items(root, n=25, episodes=None):
+    ds = LeRobotDataset("local/tiny_pc", root=root, delta_timestamps=DELTA, episodes=episodes)
     return [ds[i] for i in range(0, len(ds), max(1, len(ds) // n))]
 
 
-def test_fast_loading_gives_identical_items(tmp_path, monkeypatch):
-    make_tiny_pointcloud_dataset(tmp_path / "ds", n_episodes=2, n_frames=20)
+PATCHED = ("_load_hf_dataset", "_query_hf_dataset", "get_item", "_get_query_indices")
+
+
+@pytest.mark.parametrize("episodes", [None, [1, 2]])
+def test_fast_loading_gives_identical_items(tmp_path, monkeypatch, episodes):
+    make_tiny_pointcloud_dataset(tmp_path / "ds", n_episodes=3, n_frames=20)
     assert fast_loading.install()
-    fast = items(tmp_path / "ds")
     cls = dataset_reader.DatasetReader
-    monkeypatch.setattr(cls, "_load_hf_dataset", cls._load_hf_dataset.__wrapped__)
-    monkeypatch.setattr(cls, "_query_hf_dataset", cls._query_hf_dataset.__wrapped__)
-    slow = items(tmp_path / "ds")
+    assert all(hasattr(getattr(cls, name), "__wrapped__") for name in PATCHED)
+    fast = items(tmp_path / "ds", episodes=episodes)
+    for name in PATCHED:
+        monkeypatch.setattr(cls, name, getattr(cls, name).__wrapped__)
+    slow = items(tmp_path / "ds", episodes=episodes)
     assert len(fast) == len(slow)
     for a, b in zip(fast, slow, strict=True):
         assert sorted(a) == sorted(b)

@@ -28,14 +28,38 @@ START, END = "<!-- bench_metaworld:start -->", "<!-- bench_metaworld:end -->"
 BIN = Path(sys.executable).parent
 
 
+PEAK_RSS_GB: dict[str, float] = {}
+
+
 def sh(cmd: list[str], log: Path) -> float:
+    """Run one CLI, log to ``log``; returns seconds and records the child's peak RSS (os.wait4)."""
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     t = time.perf_counter()
     with open(log, "w") as f:
-        rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
-    if rc != 0:
-        raise SystemExit(f"{cmd[0]} failed ({rc}); see {log}")
+        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise SystemExit(f"{cmd[0]} failed ({proc.returncode}); see {log}")
+    PEAK_RSS_GB[str(log)] = round(usage.ru_maxrss / 2**20, 2)  # ru_maxrss is in KiB on Linux
     return time.perf_counter() - t
+
+
+def evaluate(ckpt: Path, task: str, eval_dir: Path, log: Path, a, extra: list[str] = ()) -> dict:
+    if eval_dir.exists():
+        shutil.rmtree(eval_dir)
+    secs = sh([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--policy.device=cpu", *extra,
+               "--env.type=metaworld_pc", f"--env.task={task}", f"--eval.n_episodes={a.eval_episodes}",
+               f"--eval.batch_size={a.eval_batch}", "--eval.use_async_envs=false", f"--seed={a.eval_seed}",
+               f"--output_dir={eval_dir}"], log)
+    info = json.loads((eval_dir / "eval_info.json").read_text())
+    successes = [bool(x) for t in info["per_task"] for x in t["metrics"]["successes"]]
+    return {
+        "pc_success": info["overall"]["pc_success"], "n_episodes": info["overall"]["n_episodes"],
+        # the anchor used 20 seeds: the first 20 of ours are reported beside the full count
+        "pc_success_first20": round(100 * sum(successes[:20]) / max(1, len(successes[:20])), 1),
+        "eval_s": round(secs, 1),
+    }
 
 
 def record(task: str, demos: int, out: Path) -> tuple[Path, Path]:
@@ -75,21 +99,20 @@ def train_eval(policy: str, task: str, root: Path, pc_root: Path, out: Path, a) 
                "--wandb.enable=false", f"--output_dir={train_dir}"], log)
     losses = [float(x) for x in re.findall(r"loss:([0-9.]+)", log.read_text())]
     ckpt = train_dir / "checkpoints" / "last" / "pretrained_model"
-    eval_dir = out / f"eval_{policy}"
-    if eval_dir.exists():
-        shutil.rmtree(eval_dir)
-    eval_s = sh([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--policy.device=cpu",
-                 "--env.type=metaworld_pc", f"--env.task={task}", f"--eval.n_episodes={a.eval_episodes}",
-                 f"--eval.batch_size={a.eval_batch}", "--eval.use_async_envs=false", f"--seed={a.eval_seed}",
-                 f"--output_dir={eval_dir}"], out / f"eval_{policy}.log")
-    info = json.loads((eval_dir / "eval_info.json").read_text())["overall"]
-    return {
+    base = {
         "task": task, "policy": policy, "steps": a.steps, "batch_size": a.batch_size, "demos": a.demos,
         "train_s": round(secs, 1), "steps_per_s": round(a.steps / secs, 3),
-        "final_loss": losses[-1] if losses else None, "pc_success": info["pc_success"],
-        "n_episodes": info["n_episodes"], "eval_s": round(eval_s, 1), "eval_seed": a.eval_seed,
+        "train_peak_rss_gb": PEAK_RSS_GB[str(log)],
+        "final_loss": losses[-1] if losses else None, "eval_seed": a.eval_seed,
         "machine": f"{os.cpu_count()} CPU cores ({platform.machine()}), no GPU",
     }
+    rows = [{**base, **evaluate(ckpt, task, out / f"eval_{policy}", out / f"eval_{policy}.log", a)}]
+    if policy == "dp3" and a.fast_eval:
+        # the same checkpoint through the opt-in fast inference path, on the same seeds
+        fast = ["--policy.inference_dtype=bfloat16", "--policy.inference_backend=torchscript"]
+        rows.append({**base, "policy": "dp3 bf16+TorchScript inference",
+                     **evaluate(ckpt, task, out / "eval_dp3_fast", out / "eval_dp3_fast.log", a, fast)})
+    return rows
 
 
 def write_doc(results: list[dict]) -> None:
@@ -99,14 +122,18 @@ def write_doc(results: list[dict]) -> None:
         "`python benchmarks/bench_metaworld.py`. Final checkpoint (never best-of-N), unseen eval seeds "
         "from 1000, 200-step episodes, 10 expert demos per task (seeds 0..).",
         "",
-        "| task | policy | demos | steps x batch | train min | steps/s | final loss | success | episodes | machine |",
-        "|---|---|---:|---|---:|---:|---:|---:|---:|---|",
+        "| task | policy | demos | steps x batch | train min | steps/s | train peak RSS | final loss "
+        "| success (first 20 seeds) | success (all) | episodes | machine |",
+        "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in results:
+        rss = f"{r['train_peak_rss_gb']:.1f} GB" if r.get("train_peak_rss_gb") else "n/m"
+        first20 = r.get("pc_success_first20", r["pc_success"] if r["n_episodes"] == 20 else None)
+        first20 = f"{first20:.0f}%" if first20 is not None else "n/m"
         lines.append(
             f"| {r['task']} | {r['policy']} | {r['demos']} | {r['steps']} x {r['batch_size']} | "
-            f"{r['train_s'] / 60:.1f} | {r['steps_per_s']:.2f} | {r['final_loss']} | {r['pc_success']:.0f}% | "
-            f"{r['n_episodes']} | {r['machine']} |"
+            f"{r['train_s'] / 60:.1f} | {r['steps_per_s']:.2f} | {rss} | {r['final_loss']} | {first20} | "
+            f"{r['pc_success']:.0f}% | {r['n_episodes']} | {r['machine']} |"
         )
     lines += [
         "",
@@ -133,6 +160,8 @@ def main():
     ap.add_argument("--eval-batch", type=int, default=10)
     ap.add_argument("--eval-seed", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--fast-eval", action="store_true",
+                    help="also evaluate each DP3 checkpoint with bf16 + TorchScript inference")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_metaworld"))
     a = ap.parse_args()
     out = Path(a.out)
@@ -143,10 +172,10 @@ def main():
         task_dir.mkdir(exist_ok=True)
         root, pc_root = record(task, a.demos, task_dir)
         for policy in a.policies:
-            r = train_eval(policy, task, root, pc_root, task_dir, a)
-            print(json.dumps(r), flush=True)
-            with open(results_file, "a") as f:
-                f.write(json.dumps(r) + "\n")
+            for r in train_eval(policy, task, root, pc_root, task_dir, a):
+                print(json.dumps(r), flush=True)
+                with open(results_file, "a") as f:
+                    f.write(json.dumps(r) + "\n")
             write_doc([json.loads(x) for x in results_file.read_text().splitlines() if x.strip()])
 
 

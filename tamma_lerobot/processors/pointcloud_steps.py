@@ -4,6 +4,7 @@
                                    + observation.pointcloud_valid (B, H*W) bool
     tamma_workspace_crop           ANDs an axis-aligned box into the validity mask
     tamma_farthest_point_sampling  FPS to n_points among valid points, drops the mask
+    tamma_depth_to_cloud           the three fused on the fast path, for deployment (one step)
 
 Split in three so a checkpoint's processor config says exactly what was done (units,
 intrinsics, frame, box, N) and each stage can be swapped. The math lives in
@@ -21,6 +22,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import torch
 from lerobot.configs.types import FeatureType, PipelineFeatureType, PolicyFeature
 from lerobot.processor.pipeline import ObservationProcessorStep, ProcessorStepRegistry
@@ -31,6 +33,7 @@ from tamma_lerobot.perception.pointcloud import (
     PointCloudError,
     box_description,
     crop_mask,
+    depth_to_cloud,
     depth_to_points,
     sample_fixed,
 )
@@ -321,4 +324,127 @@ class FarthestPointSamplingStep(ObservationProcessorStep):
         c = _channels(obs, self.points_key, 3)
         obs.pop(self.valid_key, None)
         obs[self.points_key] = PolicyFeature(type=FeatureType.STATE, shape=(self.n_points, c))
+        return {**features, PipelineFeatureType.OBSERVATION: obs}
+
+
+@ProcessorStepRegistry.register("tamma_depth_to_cloud")
+@dataclass
+class DepthToCloudStep(ObservationProcessorStep):
+    """The three steps above fused on the fast path (:func:`depth_to_cloud`): depth image ->
+    ``n_points`` cloud in one call per frame (6.5 ms for 640x480 -> 1024 points on 2 CPU cores,
+    against ~76 ms through the three-step pipeline).
+
+    This is what a DP3 checkpoint trained on clouds made from depth carries for deployment: on the
+    robot (``lerobot-rollout``) the observation holds ``observation.images.<cam>_depth`` (uint16
+    mm, LeRobot's depth convention) and this step turns it into ``observation.pointcloud`` with
+    the intrinsics, ``T_base_cam`` and crop box the training clouds were made with. When the
+    observation already has a cloud (training on a cloud dataset) it passes through.
+    """
+
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    width: int | None = None
+    height: int | None = None
+    depth_unit: str = "mm"
+    depth_key: str = "observation.images.depth"
+    T_base_cam: list[list[float]] | None = None
+    crop_min: list[float] | None = None
+    crop_max: list[float] | None = None
+    near_m: float = 0.0
+    far_m: float | None = None
+    n_points: int = 1024
+    output_key: str = OBS_POINTCLOUD
+    drop_inputs: bool = True
+
+    def __post_init__(self):
+        # the same validation (and one-line errors) as the three-step pipeline
+        DepthToPointCloudStep(self.fx, self.fy, self.cx, self.cy, self.width, self.height, self.depth_unit,
+                              self.depth_key, None, self.T_base_cam,
+                              "base" if self.T_base_cam is not None else "camera", self.near_m, self.far_m)
+        if (self.crop_min is None) != (self.crop_max is None):
+            raise PointCloudError("tamma_depth_to_cloud: give both crop_min and crop_max, or neither")
+        if self.crop_min is not None:
+            self.crop_min = [float(x) for x in self.crop_min]
+            self.crop_max = [float(x) for x in self.crop_max]
+            crop_mask(torch.zeros(0, 3), self.crop_min, self.crop_max)
+        self.n_points = int(self.n_points)
+        self.intrinsics = PinholeIntrinsics(self.fx, self.fy, self.cx, self.cy, int(self.width), int(self.height))
+        self._T = None if self.T_base_cam is None else torch.tensor(self.T_base_cam, dtype=torch.float64).numpy()
+        self.frame_name = "base" if self.T_base_cam is not None else "camera"
+
+    @classmethod
+    def from_camera_info(cls, info: dict, depth_key: str, **kw) -> DepthToCloudStep:
+        """From a ``meta/cameras.json`` entry (see tamma_lerobot.datasets.record_hooks)."""
+        intr = info["intrinsics"]
+        return cls(fx=intr["fx"], fy=intr["fy"], cx=intr["cx"], cy=intr["cy"], width=intr["width"],
+                   height=intr["height"], depth_unit=info.get("depth_unit", "mm"), depth_key=depth_key,
+                   T_base_cam=info.get("T_base_cam"), **kw)
+
+    def frame_to_cloud(self, depth) -> np.ndarray:
+        """One depth frame ((H, W), (H, W, 1) or (1, H, W); numpy or CPU/CUDA torch) -> (N, 3)."""
+        d = depth.detach().cpu().numpy() if isinstance(depth, torch.Tensor) else np.asarray(depth)
+        h, w = self.intrinsics.height, self.intrinsics.width
+        if d.ndim == 3 and d.shape[-1] == 1:
+            d = d[..., 0]
+        elif d.ndim == 3 and d.shape[0] == 1:
+            d = d[0]
+        if d.shape != (h, w):
+            raise PointCloudError(
+                f"depth {self.depth_key!r} has shape {tuple(np.shape(depth))}, expected ({h}, {w}) (+ a channel "
+                f"of 1): the step's intrinsics are for {w}x{h}; record at that size or update width/height"
+            )
+        if self.depth_unit == "mm" and d.dtype.kind == "f":
+            d = d.astype(np.float32)  # LeRobot's video decoder returns float millimetres
+            cloud, _ = depth_to_cloud(np.rint(d).astype(np.uint16), self.intrinsics, self.n_points,
+                                      depth_unit="mm", T_base_cam=self._T, crop_min=self.crop_min,
+                                      crop_max=self.crop_max, near_m=self.near_m,
+                                      far_m=math.inf if self.far_m is None else self.far_m,
+                                      frame_name=self.frame_name)
+            return cloud
+        cloud, _ = depth_to_cloud(d, self.intrinsics, self.n_points, depth_unit=self.depth_unit, T_base_cam=self._T,
+                                  crop_min=self.crop_min, crop_max=self.crop_max, near_m=self.near_m,
+                                  far_m=math.inf if self.far_m is None else self.far_m, frame_name=self.frame_name)
+        return cloud
+
+    def observation(self, observation: dict) -> dict:
+        if self.output_key in observation:
+            if self.drop_inputs:
+                observation.pop(self.depth_key, None)
+            return observation
+        if self.depth_key not in observation:
+            raise PointCloudError(
+                f"observation has neither {self.output_key!r} nor the depth {self.depth_key!r} "
+                f"(keys: {sorted(observation)}): give the robot a depth camera with that name"
+            )
+        depth = observation[self.depth_key]
+        is_torch = isinstance(depth, torch.Tensor)
+        device = depth.device if is_torch else None
+        batched = depth.ndim == 4 or (depth.ndim == 3 and depth.shape[-1] != 1 and depth.shape[0] != 1)
+        frames = list(depth) if batched else [depth]
+        clouds = np.stack([self.frame_to_cloud(f) for f in frames]).astype(np.float32)
+        out = clouds if batched else clouds[0]
+        observation[self.output_key] = torch.from_numpy(out).to(device) if is_torch else out
+        if self.drop_inputs:
+            observation.pop(self.depth_key, None)
+        return observation
+
+    def get_config(self) -> dict[str, Any]:
+        return {
+            "fx": float(self.fx), "fy": float(self.fy), "cx": float(self.cx), "cy": float(self.cy),
+            "width": int(self.width), "height": int(self.height), "depth_unit": self.depth_unit,
+            "depth_key": self.depth_key, "T_base_cam": self.T_base_cam, "crop_min": self.crop_min,
+            "crop_max": self.crop_max, "near_m": float(self.near_m),
+            "far_m": None if self.far_m is None else float(self.far_m), "n_points": self.n_points,
+            "output_key": self.output_key, "drop_inputs": self.drop_inputs,
+        }
+
+    def transform_features(
+        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
+    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
+        obs = dict(features.get(PipelineFeatureType.OBSERVATION, {}))
+        if self.drop_inputs:
+            obs.pop(self.depth_key, None)
+        obs[self.output_key] = PolicyFeature(type=FeatureType.STATE, shape=(self.n_points, 3))
         return {**features, PipelineFeatureType.OBSERVATION: obs}

@@ -75,6 +75,11 @@ class DP3Config(PreTrainedConfig):
         }
     )
     pointcloud_normalization: str = "min_max"
+    # Deployment from depth: the config of a `tamma_depth_to_cloud` step (intrinsics, T_base_cam,
+    # crop box, n_points, depth key). Filled from the training dataset's meta/pointcloud.json when
+    # the clouds were made from recorded depth (tamma-add-pointclouds); the preprocessor then turns
+    # a robot's depth image into the cloud exactly as the training clouds were made.
+    pointcloud_from_depth: dict | None = None
 
     # Point encoder and state MLP (the number of points comes from the input feature's shape)
     use_pc_color: bool = False

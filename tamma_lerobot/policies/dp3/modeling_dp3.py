@@ -297,6 +297,18 @@ def ema_decay(step: int, power: float, inv_gamma: float, min_decay: float, max_d
     return max(min_decay, min(value, max_decay))
 
 
+def pointcloud_from_depth_of(dataset_meta) -> dict | None:
+    """The ``tamma_depth_to_cloud`` config a cloud dataset was made with (meta/pointcloud.json)."""
+    import json
+    from pathlib import Path
+
+    root = getattr(dataset_meta, "root", None)
+    path = Path(root) / "meta" / "pointcloud.json" if root is not None else None
+    if path is None or not path.is_file():
+        return None
+    return json.loads(path.read_text()).get("depth_to_cloud")
+
+
 class DP3Policy(PreTrainedPolicy):
     """3D Diffusion Policy. ``forward`` gives the training loss; ``select_action`` runs the
     receding horizon: one DDIM inference yields ``n_action_steps`` actions that are executed
@@ -308,6 +320,8 @@ class DP3Policy(PreTrainedPolicy):
     def __init__(self, config: DP3Config, **kwargs):
         super().__init__(config)
         config.validate_features()
+        if config.pointcloud_from_depth is None and kwargs.get("dataset_meta") is not None:
+            config.pointcloud_from_depth = pointcloud_from_depth_of(kwargs["dataset_meta"])
         self.config = config
         self.model = DP3Model(config)
         self.ema_model = None

@@ -1,6 +1,6 @@
 """Pre/post-processing pipelines for DP3, saved with every checkpoint.
 
-pre:  rename -> add batch dim -> device -> min-max normalise state and action ->
+pre:  [depth -> cloud, when trained on clouds made from recorded depth] -> rename -> add batch dim -> device -> min-max normalise state and action ->
       point-cloud normalisation (min-max per xyz(rgb) channel, or identity)
 post: unnormalise action -> cpu
 """
@@ -48,7 +48,13 @@ def make_dp3_pre_post_processors(
         stats=pc_stats,
         normalize_observation_keys={OBS_POINTCLOUD},
     )
+    input_steps = [s.rename_observations, s.add_batch_dim, s.to_device, s.normalize, normalize_pc]
+    if config.pointcloud_from_depth:
+        from tamma_lerobot.processors.pointcloud_steps import DepthToCloudStep
+
+        # first, on the host: a robot's depth image becomes the cloud the policy was trained on
+        input_steps.insert(0, DepthToCloudStep(**config.pointcloud_from_depth))
     return make_policy_processor_pipelines(
-        input_steps=[s.rename_observations, s.add_batch_dim, s.to_device, s.normalize, normalize_pc],
+        input_steps=input_steps,
         output_steps=[s.unnormalize, s.to_cpu],
     )

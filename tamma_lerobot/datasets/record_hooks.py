@@ -1,0 +1,98 @@
+"""What our devices add to any LeRobot recording made in the same process (``lerobot-record`` included).
+
+:func:`install` wraps ``LeRobotDataset.save_episode`` and ``clear_episode_buffer``. After each saved
+episode, when devices of ours are connected (see ``tamma_lerobot.rig``):
+
+- ``meta/cameras.json`` holds every connected camera's intrinsics, distortion, depth unit and scale,
+  colour alignment and ``T_base_cam`` (from the camera or the robot's calibration file), keyed by the
+  observation name (``d435`` -> ``observation.images.d435`` / ``observation.images.d435_depth``).
+  ``tamma-add-pointclouds`` reads it, so no numbers are copied by hand.
+- ``meta/tamma_episodes.jsonl`` gets one line per saved episode of a simulated rig: scene seed,
+  task, success from the simulator state, simulated time.
+- the simulated scene moves to its next seed (a discarded episode restarts the same seed).
+
+The dataset itself is LeRobot's, untouched: both files are sidecars that LeRobot ignores. Set
+``TAMMA_RECORD_HOOKS=0`` to disable.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import os
+from pathlib import Path
+
+from tamma_lerobot import rig as rigs
+
+logger = logging.getLogger(__name__)
+
+CAMERAS_FILE = "meta/cameras.json"
+EPISODES_FILE = "meta/tamma_episodes.jsonl"
+
+
+def write_camera_info(root: Path) -> Path | None:
+    cams = {key.removeprefix("camera/"): info for _, key, info in rigs.items("camera/")}
+    if not cams:
+        return None
+    path = Path(root) / CAMERAS_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(cams, indent=2))
+    tmp.replace(path)  # never a half-written file
+    return path
+
+
+def read_camera_info(root: Path) -> dict:
+    path = Path(root) / CAMERAS_FILE
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{path} not found: the dataset was not recorded with a tamma camera; pass the intrinsics "
+            f"and T_base_cam with --camera-info FILE (same format, see datasets/arx5_desk/README.md)"
+        )
+    return json.loads(path.read_text())
+
+
+def _log_sim_episodes(root: Path, episode_index: int) -> None:
+    for rig, key, log in rigs.items("sim_episode_log"):
+        if key != "sim_episode_log" or not log:
+            continue
+        entry = {**log[-1], "episode_index": episode_index, "rig": rig}
+        with open(Path(root) / EPISODES_FILE, "a") as f:
+            f.write(json.dumps(entry) + "\n")
+
+
+def install() -> bool:
+    if os.environ.get("TAMMA_RECORD_HOOKS", "1") == "0":
+        return False
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if getattr(LeRobotDataset.save_episode, "_tamma_hook", False):
+        return True
+    original_save = LeRobotDataset.save_episode
+    original_clear = LeRobotDataset.clear_episode_buffer
+
+    @functools.wraps(original_save)
+    def save_episode(self, *args, **kwargs):
+        episode_index = getattr(self.meta, "total_episodes", None)
+        out = original_save(self, *args, **kwargs)
+        try:
+            write_camera_info(self.root)
+            if rigs.get_any("sim") is not None:
+                rigs.episode_boundary("saved")
+                _log_sim_episodes(self.root, episode_index)
+        except Exception:  # noqa: BLE001 - the episode itself is saved; never lose it over a sidecar
+            logger.exception("tamma record hooks failed after saving episode %s", episode_index)
+        return out
+
+    @functools.wraps(original_clear)
+    def clear_episode_buffer(self, *args, **kwargs):
+        out = original_clear(self, *args, **kwargs)
+        if rigs.get_any("sim") is not None:
+            rigs.episode_boundary("discarded")
+        return out
+
+    save_episode._tamma_hook = True
+    LeRobotDataset.save_episode = save_episode
+    LeRobotDataset.clear_episode_buffer = clear_episode_buffer
+    return True

@@ -243,3 +243,40 @@ def test_torchscript_backend_matches_eager_and_follows_weights():
     eager2 = policy.predict_action_chunk(o, noise=noise)
     policy.config.inference_backend = "torchscript"
     torch.testing.assert_close(policy.predict_action_chunk(o, noise=noise), eager2, rtol=1e-4, atol=1e-5)
+
+
+def test_checkpoint_carries_depth_to_cloud_for_deployment(tmp_path):
+    """A cloud dataset made from recorded depth (meta/pointcloud.json) gives a checkpoint whose
+    preprocessor turns a robot's depth image into the same cloud, through make_policy and
+    from_pretrained as lerobot-train / lerobot-rollout do."""
+    import json
+
+    import numpy as np
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+    from tamma_lerobot.perception.pointcloud import PinholeIntrinsics
+    from tamma_lerobot.processors import DepthToCloudStep
+
+    ds = make_tiny_pointcloud_dataset(tmp_path / "ds")
+    intr = PinholeIntrinsics(60.0, 61.0, 31.5, 23.5, 64, 48)
+    step = DepthToCloudStep(**intr.to_dict(), depth_key="observation.images.d435_depth", n_points=64,
+                            crop_min=[-1.0, -1.0, 0.1], crop_max=[1.0, 1.0, 2.0])
+    (tmp_path / "ds" / "meta" / "pointcloud.json").write_text(json.dumps({"depth_to_cloud": step.get_config()}))
+    cfg = DP3Config(preset="simple", down_dims=(32, 64, 64), device="cpu", push_to_hub=False)
+    policy = make_policy(cfg, ds_meta=ds.meta)
+    assert policy.config.pointcloud_from_depth == step.get_config()
+    pre, post = make_pre_post_processors(policy.config, dataset_stats=ds.meta.stats)
+    for obj in (policy, pre, post):
+        obj.save_pretrained(tmp_path / "ckpt")
+    loaded = DP3Policy.from_pretrained(tmp_path / "ckpt")
+    assert loaded.config.pointcloud_from_depth == step.get_config()
+    pre2, _ = make_pre_post_processors(loaded.config, pretrained_path=str(tmp_path / "ckpt"))
+    depth = np.full((48, 64), 800, np.uint16)
+    depth[10:30, 20:40] = 600
+    obs = {"observation.images.d435_depth": torch.from_numpy(depth)[None, None],
+           "observation.state": torch.zeros(1, 9)}
+    out = pre2(dict(obs))
+    assert "observation.images.d435_depth" not in out and out["observation.pointcloud"].shape == (1, 64, 3)
+    expect = pre2(dict({"observation.pointcloud": torch.from_numpy(step.frame_to_cloud(depth))[None],
+                        "observation.state": torch.zeros(1, 9)}))["observation.pointcloud"]
+    torch.testing.assert_close(out["observation.pointcloud"], expect)

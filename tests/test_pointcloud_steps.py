@@ -164,3 +164,55 @@ def test_cuda_matches_cpu_sets(scene):
     p = pipeline(make_steps(intr, T, n=64))
     out = run(p, {DEPTH: torch.from_numpy(mm.astype(np.int32)).cuda()})[PC]
     assert out.is_cuda and out.shape == (64, 3)
+
+
+# ---- the fused deployment step --------------------------------------------------------------------
+
+
+def fused(intr, T, n=256, key=DEPTH):
+    from tamma_lerobot.processors import DepthToCloudStep
+
+    return DepthToCloudStep(**intr.to_dict(), depth_unit="mm", depth_key=key, T_base_cam=T.tolist(), n_points=n, **BOX)
+
+
+def test_fused_step_equals_three_step_pipeline(scene):
+    mm, intr, T = scene
+    three = run(pipeline(make_steps(intr, T)), {DEPTH: mm})[PC]
+    one = run(pipeline([fused(intr, T)]), {DEPTH: mm})
+    assert set(one) == {PC}
+    assert np.array_equal(one[PC], three)
+
+
+def test_fused_step_shapes_and_sources(scene):
+    """LeRobot hands depth around as (H, W, 1) uint16 from robots, (B, 1, H, W) torch after
+    prepare_observation_for_inference, and (1, H, W) float millimetres from its video decoder."""
+    mm, intr, T = scene
+    step = fused(intr, T)
+    ref = step.frame_to_cloud(mm)
+    batch = torch.from_numpy(np.stack([mm[None], mm[None]]))  # (2, 1, H, W) uint16
+    out = run(pipeline([step]), {DEPTH: batch})[PC]
+    assert isinstance(out, torch.Tensor) and out.shape == (2, 256, 3)
+    assert np.array_equal(out[1].numpy(), ref)
+    as_float = torch.from_numpy(mm.astype(np.float32))[None]  # decoded depth video
+    assert np.array_equal(step.frame_to_cloud(as_float), ref)
+    assert np.array_equal(step.frame_to_cloud(mm[..., None]), ref)
+    # a cloud already present (training on a cloud dataset) passes through, depth dropped
+    cloud = np.zeros((256, 3), np.float32)
+    out = run(pipeline([step]), {PC: cloud, DEPTH: mm})
+    assert set(out) == {PC} and out[PC] is cloud
+    with pytest.raises(PointCloudError, match="expected"):
+        step.frame_to_cloud(mm[:, :-2])
+    with pytest.raises(PointCloudError, match="neither"):
+        run(pipeline([step]), {"observation.state": np.zeros(3)})
+
+
+def test_fused_step_saved_and_restored(scene, tmp_path):
+    mm, intr, T = scene
+    p = pipeline([fused(intr, T)])
+    p.save_pretrained(tmp_path, config_filename="pre.json")
+    q = DataProcessorPipeline.from_pretrained(tmp_path, config_filename="pre.json", to_transition=identity,
+                                              to_output=identity)
+    assert np.array_equal(run(q, {DEPTH: mm})[PC], run(p, {DEPTH: mm})[PC])
+    feats = q.transform_features({PipelineFeatureType.OBSERVATION: {
+        DEPTH: PolicyFeature(type=FeatureType.VISUAL, shape=(1, intr.height, intr.width))}})
+    assert feats[PipelineFeatureType.OBSERVATION] == {PC: PolicyFeature(type=FeatureType.STATE, shape=(256, 3))}

@@ -34,6 +34,8 @@ START, END = "<!-- bench_dp3_speed:start -->", "<!-- bench_dp3_speed:end -->"
 
 
 def dp3(preset: str, n_points: int = 512, **kw) -> DP3Policy:
+    kw.setdefault("inference_dtype", "float32")
+    kw.setdefault("inference_backend", "eager")
     cfg = DP3Config(
         preset=preset,
         device="cpu",
@@ -174,6 +176,12 @@ def main():
         ts.load_state_dict(simple.state_dict())
         t_ms, t_p95 = inference(ts, repeats=args.repeats)
         rows.append((f"Simple DP3, ours {dtype} + TorchScript", t_ms, t_p95, f"{base_ms / t_ms:.2f}x vs stock"))
+    auto = dp3("simple", inference_dtype="auto", inference_backend="auto")
+    auto.load_state_dict(simple.state_dict())
+    a_ms, a_p95 = inference(auto, repeats=args.repeats)
+    resolved = m.resolve_inference("auto", "auto", torch.device("cpu"))
+    rows.append((f"Simple DP3, ours default (auto: {str(resolved[0]).removeprefix('torch.')} + {resolved[1]})",
+                 a_ms, a_p95, f"{base_ms / a_ms:.2f}x vs stock"))
     try:
         d_ms, d_p95 = diffusion_inference(args.repeats)
         rows.append(("LeRobot diffusion (image, 128/256/384, DDIM 10)", d_ms, d_p95, f"{d_ms / ours_ms:.2f}x ours' time"))

@@ -13,6 +13,9 @@ from helpers import dp3_features, make_tiny_pointcloud_dataset
 
 
 def make_policy(preset="simple", n_points=64, **kw) -> DP3Policy:
+    """Exact fp32 eager sampling unless a test asks otherwise (the default "auto" depends on the CPU)."""
+    kw.setdefault("inference_dtype", "float32")
+    kw.setdefault("inference_backend", "eager")
     inputs, outputs = dp3_features(n_points=n_points)
     cfg = DP3Config(preset=preset, device="cpu", input_features=inputs, output_features=outputs, **kw)
     return DP3Policy(cfg)
@@ -245,6 +248,22 @@ def test_torchscript_backend_matches_eager_and_follows_weights():
     torch.testing.assert_close(policy.predict_action_chunk(o, noise=noise), eager2, rtol=1e-4, atol=1e-5)
 
 
+def test_auto_inference_resolves_per_device(monkeypatch):
+    from tamma_lerobot.policies.dp3 import modeling_dp3
+
+    cpu = torch.device("cpu")
+    monkeypatch.setattr(modeling_dp3, "cpu_has_native_bf16", lambda: True)
+    assert modeling_dp3.resolve_inference("auto", "auto", cpu) == (torch.bfloat16, "torchscript")
+    monkeypatch.setattr(modeling_dp3, "cpu_has_native_bf16", lambda: False)
+    assert modeling_dp3.resolve_inference("auto", "auto", cpu) == (torch.float32, "torchscript")
+    assert modeling_dp3.resolve_inference("float32", "eager", cpu) == (torch.float32, "eager")
+    policy = make_policy(inference_dtype="auto", inference_backend="auto").eval()
+    o, noise = obs(), torch.randn(1, 16, 4)
+    ref = make_policy().eval()
+    ref.load_state_dict(policy.state_dict())
+    assert (policy.predict_action_chunk(o, noise=noise) - ref.predict_action_chunk(o, noise=noise)).abs().max() < 0.05
+
+
 def test_checkpoint_carries_depth_to_cloud_for_deployment(tmp_path):
     """A cloud dataset made from recorded depth (meta/pointcloud.json) gives a checkpoint whose
     preprocessor turns a robot's depth image into the same cloud, through make_policy and
@@ -262,7 +281,8 @@ def test_checkpoint_carries_depth_to_cloud_for_deployment(tmp_path):
     step = DepthToCloudStep(**intr.to_dict(), depth_key="observation.images.d435_depth", n_points=64,
                             crop_min=[-1.0, -1.0, 0.1], crop_max=[1.0, 1.0, 2.0])
     (tmp_path / "ds" / "meta" / "pointcloud.json").write_text(json.dumps({"depth_to_cloud": step.get_config()}))
-    cfg = DP3Config(preset="simple", down_dims=(32, 64, 64), device="cpu", push_to_hub=False)
+    cfg = DP3Config(preset="simple", down_dims=(32, 64, 64), device="cpu", push_to_hub=False,
+                    inference_dtype="float32", inference_backend="eager")
     policy = make_policy(cfg, ds_meta=ds.meta)
     assert policy.config.pointcloud_from_depth == step.get_config()
     pre, post = make_pre_post_processors(policy.config, dataset_stats=ds.meta.stats)

@@ -36,10 +36,14 @@ ACTION_DIM = 7
 TASK_STEPS = {"bowl": 150, "drawer": 100, "lemon_bowl": 300, "lemon_drawer": 400}
 
 
-def desk_crop_box() -> tuple[list[float], list[float]]:
-    from tamma_lerobot.sim import arx5_desk
+# Workspace crop in the arm's base frame (metres): the desk in front of the arm with every object
+# range of robots/arx5/desk_tasks.md inside, the desk plane itself (z = 0) excluded by 5 mm.
+DESK_CROP_MIN = (0.05, -0.35, 0.005)
+DESK_CROP_MAX = (0.70, 0.45, 0.40)
 
-    return list(arx5_desk.WORKSPACE_MIN), list(arx5_desk.WORKSPACE_MAX)
+
+def desk_crop_box() -> tuple[list[float], list[float]]:
+    return list(DESK_CROP_MIN), list(DESK_CROP_MAX)
 
 
 def cloud_step_for(sim, n_points: int, crop_min=None, crop_max=None, depth_key="observation.images.d435_depth"):

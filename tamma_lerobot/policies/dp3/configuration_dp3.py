@@ -52,10 +52,13 @@ class DP3Config(PreTrainedConfig):
         do_mask_loss_for_padding: exclude copy-padded actions from the loss (reference: False).
         use_ema / ema_*: exponential moving average of the weights, updated after every optimiser
             step by lerobot-train's ``update()`` hook; the EMA weights act at inference.
-        inference_dtype: "float32" (default) or "bfloat16": DDIM sampling with a bf16 copy of the
-            EMA weights, about 2x faster at batch 1 on CPU; training stays float32.
-        inference_backend: "eager" (default) or "torchscript": DDIM steps run a traced and frozen
-            copy of the U-Net (rebuilt when the weights or batch size change); less per-op overhead.
+        inference_dtype: "auto" (default), "float32" or "bfloat16": DDIM sampling with a bf16 copy of
+            the EMA weights is about 1.5x faster at batch 1 on CPU; training stays float32. "auto"
+            picks bf16 where the hardware computes it natively (CPUs with AVX512-BF16 or AMX, GPUs
+            that support it) and float32 elsewhere. Same success on MetaWorld (docs/benchmarks.md).
+        inference_backend: "auto" (default), "eager" or "torchscript": DDIM steps run a traced and
+            frozen copy of the U-Net (rebuilt when the weights or batch size change), which cuts
+            per-op overhead; "auto" uses it on CPU and eager on CUDA.
         cpu_keep_freed_memory: tell glibc to keep freed large blocks for reuse instead of returning
             them to the OS, which otherwise page-faults ~1 GB of fresh memory every CPU training step
             (about 40% of a Simple DP3 step on 2 cores). Process-wide; Linux/glibc only.
@@ -114,8 +117,8 @@ class DP3Config(PreTrainedConfig):
     ema_min_decay: float = 0.0
 
     # Speed
-    inference_dtype: str = "float32"
-    inference_backend: str = "eager"
+    inference_dtype: str = "auto"
+    inference_backend: str = "auto"
     cpu_keep_freed_memory: bool = True
 
     # Optimiser and schedule (reference values)
@@ -150,10 +153,12 @@ class DP3Config(PreTrainedConfig):
             )
         if self.pointcloud_normalization not in ("min_max", "identity"):
             raise ValueError("pointcloud_normalization must be 'min_max' or 'identity'")
-        if self.inference_dtype not in ("float32", "bfloat16"):
-            raise ValueError(f"inference_dtype must be 'float32' or 'bfloat16', got {self.inference_dtype!r}")
-        if self.inference_backend not in ("eager", "torchscript"):
-            raise ValueError(f"inference_backend must be 'eager' or 'torchscript', got {self.inference_backend!r}")
+        if self.inference_dtype not in ("auto", "float32", "bfloat16"):
+            raise ValueError(f"inference_dtype must be 'auto', 'float32' or 'bfloat16', got {self.inference_dtype!r}")
+        if self.inference_backend not in ("auto", "eager", "torchscript"):
+            raise ValueError(
+                f"inference_backend must be 'auto', 'eager' or 'torchscript', got {self.inference_backend!r}"
+            )
         if self.n_blocks_per_level not in (1, 2):
             raise ValueError("n_blocks_per_level must be 1 (simple) or 2 (full)")
 

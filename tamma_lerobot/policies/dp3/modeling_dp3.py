@@ -9,6 +9,7 @@ that denoises a ``horizon``-long action sequence with DDIM. The model predicts t
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from collections import deque
 
@@ -297,6 +298,30 @@ def ema_decay(step: int, power: float, inv_gamma: float, min_decay: float, max_d
     return max(min_decay, min(value, max_decay))
 
 
+@functools.lru_cache(maxsize=1)
+def cpu_has_native_bf16() -> bool:
+    """AVX512-BF16 or AMX-BF16 in /proc/cpuinfo (Linux); elsewhere bf16 may be emulated and slow."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = f.read()
+    except OSError:
+        return False
+    return " avx512_bf16" in flags or " amx_bf16" in flags
+
+
+def resolve_inference(dtype: str, backend: str, device: torch.device) -> tuple[torch.dtype, str]:
+    """The concrete sampling dtype and backend for ``device`` ("auto" resolved per device)."""
+    if dtype == "auto":
+        if device.type == "cuda":
+            native = torch.cuda.is_bf16_supported()
+        else:
+            native = device.type == "cpu" and cpu_has_native_bf16()
+        dtype = "bfloat16" if native else "float32"
+    if backend == "auto":
+        backend = "torchscript" if device.type == "cpu" else "eager"
+    return (torch.bfloat16 if dtype == "bfloat16" else torch.float32), backend
+
+
 def pointcloud_from_depth_of(dataset_meta) -> dict | None:
     """The ``tamma_depth_to_cloud`` config a cloud dataset was made with (meta/pointcloud.json)."""
     import json
@@ -490,7 +515,7 @@ class DP3Policy(PreTrainedPolicy):
     def generate_actions(self, points: Tensor, state: Tensor | None, noise: Tensor | None = None) -> Tensor:
         """DDIM sampling of a (B, horizon, A) normalised action sequence."""
         c = self.config
-        dtype = torch.bfloat16 if c.inference_dtype == "bfloat16" else torch.float32
+        dtype, backend = resolve_inference(c.inference_dtype, c.inference_backend, points.device)
         model = self.inference_model if dtype == torch.float32 else self._low_precision_model(dtype)
         b = points.shape[0]
         device = points.device
@@ -504,7 +529,7 @@ class DP3Policy(PreTrainedPolicy):
         self.noise_scheduler.set_timesteps(c.num_inference_steps, device=device)
         timesteps = self.noise_scheduler.timesteps
         films = model.unet.films(timesteps.to(device), global_cond)
-        if c.inference_backend == "torchscript" and not torch.is_grad_enabled():
+        if backend == "torchscript" and not torch.is_grad_enabled():
             step = self._frozen_unet_step(model, sample.to(dtype), [f[0] for f in films])
 
             def unet(x, i):

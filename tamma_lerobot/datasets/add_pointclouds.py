@@ -4,8 +4,10 @@
 millimetres) and LeRobot cannot record an (N, 3) feature from a robot. This command decodes every
 depth frame, turns it into ``observation.pointcloud`` (base frame, workspace crop, farthest point
 sampling to N) with the camera model recorded in ``meta/cameras.json`` by our cameras, and writes a
-new LeRobotDataset with LeRobot's own ``modify_features``. By default it drops the depth video
-(and, with ``--drop-rgb``, the colour video) so training reads only numbers.
+new LeRobotDataset with LeRobot's own ``modify_features``. By default it drops the depth and colour
+videos (``--keep-depth`` / ``--keep-rgb`` keep them) so that training reads only numbers: LeRobot
+decodes every video a dataset has for every sample, whether the policy uses it or not. The
+recorded dataset itself is left as it was.
 
 The new dataset's ``meta/pointcloud.json`` keeps the exact ``tamma_depth_to_cloud`` config; DP3
 copies it into its checkpoint so that ``lerobot-rollout`` turns the robot's depth into the same
@@ -79,7 +81,7 @@ def compute_clouds(dataset, step: DepthToCloudStep, progress: bool = True) -> np
 
 def add_pointclouds(root: Path, new_root: Path, *, repo_id: str | None = None, new_repo_id: str | None = None,
                     camera: str = "d435", n_points: int = 1024, crop_min=None, crop_max=None,
-                    drop_depth: bool = True, drop_rgb: bool = False, camera_info: dict | None = None,
+                    drop_depth: bool = True, drop_rgb: bool = True, camera_info: dict | None = None,
                     progress: bool = True) -> Path:
     from lerobot.datasets.dataset_tools import modify_features
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -135,7 +137,7 @@ def main(argv=None) -> int:
     ap.add_argument("--crop-min", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"))
     ap.add_argument("--crop-max", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"))
     ap.add_argument("--keep-depth", action="store_true")
-    ap.add_argument("--drop-rgb", action="store_true")
+    ap.add_argument("--keep-rgb", action="store_true")
     ap.add_argument("--camera-info", default=None, help="JSON file like meta/cameras.json, for other recordings")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
@@ -143,7 +145,7 @@ def main(argv=None) -> int:
     try:
         out = add_pointclouds(Path(a.root), Path(a.new_root), repo_id=a.repo_id, new_repo_id=a.new_repo_id,
                               camera=a.camera, n_points=a.n_points, crop_min=a.crop_min, crop_max=a.crop_max,
-                              drop_depth=not a.keep_depth, drop_rgb=a.drop_rgb, camera_info=cam_info)
+                              drop_depth=not a.keep_depth, drop_rgb=not a.keep_rgb, camera_info=cam_info)
     except (AddPointCloudsError, FileNotFoundError) as err:
         print(f"tamma-add-pointclouds: {err}", file=sys.stderr)
         return 2

@@ -223,6 +223,7 @@ class SimArx5Backend(Arx5Backend):
         self.seed, self.noise, self.width, self.height = seed, noise, width, height
         self.sim = None
         self.damped = False
+        self._ik = None
 
     def connect(self) -> None:
         from tamma_lerobot.sim.arx5_desk import Arx5DeskSim
@@ -267,8 +268,13 @@ class SimArx5Backend(Arx5Backend):
         sim.step(np.asarray(q, dtype=np.float64), float(gripper_m))
 
     def command_eef(self, pose6d: np.ndarray, gripper_m: float) -> None:
-        sim = self._s()
-        q = sim.ik(pose6d_to_matrix(np.asarray(pose6d, dtype=np.float64)), self.read().pos)
+        """pinocchio IK on the simulator's own kinematics (the SDK's Cartesian controller plays this
+        part on hardware), seeded with the measured joints so consecutive targets stay continuous."""
+        if self._ik is None:
+            from tamma_lerobot.planning.ik import arx5_ik
+
+            self._ik = arx5_ik()
+        q = self._ik.solve(pose6d_to_matrix(np.asarray(pose6d, dtype=np.float64)), self.read().pos).q
         self.command_joints(q, gripper_m)
 
     def eef_pose6d(self) -> np.ndarray:

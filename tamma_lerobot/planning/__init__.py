@@ -1,0 +1,1 @@
+"""Motion planning pieces: pinocchio inverse kinematics (``ik``)."""

@@ -26,10 +26,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from docsection import write_section  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "benchmarks.md"
-START, END = "<!-- bench_arx5_loop:start -->", "<!-- bench_arx5_loop:end -->"
 DEPTH_KEY = "observation.images.d435_depth"
 
 
@@ -156,13 +154,7 @@ def main():
     text = "\n".join(lines)
     print(text)
     if not a.no_write:
-        doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-        block = START + "\n" + text + "\n" + END
-        if START in doc:
-            doc = doc[: doc.index(START)] + block + doc[doc.index(END) + len(END):]
-        else:
-            doc = doc.rstrip() + "\n\n" + block + "\n"
-        DOC.write_text(doc)
+        write_section("bench_arx5_loop", text)
 
 
 if __name__ == "__main__":

@@ -25,12 +25,11 @@ from pathlib import Path
 
 import torch
 
+from docsection import write_section
 from lerobot.configs import FeatureType, PolicyFeature
 from tamma_lerobot.policies.dp3 import DP3Config, DP3Policy
 from tamma_lerobot.policies.dp3 import modeling_dp3 as m
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
-START, END = "<!-- bench_dp3_speed:start -->", "<!-- bench_dp3_speed:end -->"
 
 
 def dp3(preset: str, n_points: int = 512, **kw) -> DP3Policy:
@@ -233,13 +232,7 @@ def main():
     text = "\n".join(lines)
     print(text)
     if not args.no_write:
-        doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-        block = f"{START}\n{text}\n{END}"
-        if START in doc:
-            doc = doc[: doc.index(START)] + block + doc[doc.index(END) + len(END) :]
-        else:
-            doc = doc.rstrip() + "\n\n" + block + "\n"
-        DOC.write_text(doc)
+        write_section("bench_dp3_speed", text)
 
 
 if __name__ == "__main__":

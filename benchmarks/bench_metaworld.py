@@ -22,9 +22,9 @@ import sys
 import time
 from pathlib import Path
 
+from docsection import write_section
+
 REPO = Path(__file__).resolve().parents[1]
-DOC = REPO / "docs" / "benchmarks.md"
-START, END = "<!-- bench_metaworld:start -->", "<!-- bench_metaworld:end -->"
 BIN = Path(sys.executable).parent
 
 
@@ -140,13 +140,7 @@ def write_doc(results: list[dict]) -> None:
         "Anchor (authors' code on this kind of machine, 20 min of CPU training, 20 unseen seeds): "
         "reach-v3 15%, door-open-v3 100%.",
     ]
-    doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    block = START + "\n" + "\n".join(lines) + "\n" + END
-    if START in doc:
-        doc = doc[: doc.index(START)] + block + doc[doc.index(END) + len(END):]
-    else:
-        doc = doc.rstrip() + "\n\n" + block + "\n"
-    DOC.write_text(doc)
+    write_section("bench_metaworld", "\n".join(lines))
 
 
 def main():
@@ -163,10 +157,13 @@ def main():
     ap.add_argument("--fast-eval", action="store_true",
                     help="also evaluate each DP3 checkpoint with bf16 + TorchScript inference")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_metaworld"))
+    ap.add_argument("--results", default=str(REPO / "runs" / "bench_metaworld" / "results.jsonl"),
+                    help="JSON lines shared by all runs; docs/benchmarks.md's table is rebuilt from it")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    results_file = out / "results.jsonl"
+    results_file = Path(a.results)
+    results_file.parent.mkdir(parents=True, exist_ok=True)
     for task in a.tasks:
         task_dir = out / task
         task_dir.mkdir(exist_ok=True)

@@ -23,11 +23,11 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from docsection import write_section  # noqa: E402
 
 from tamma_lerobot.perception import pointcloud as pc  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-START, END = "<!-- bench_pointcloud:start -->", "<!-- bench_pointcloud:end -->"
 INTR = pc.PinholeIntrinsics(fx=615.3, fy=615.9, cx=321.2, cy=238.7, width=640, height=480)
 CROP_MIN, CROP_MAX = (-0.25, -0.2, 0.01), (0.25, 0.2, 0.3)  # base frame, metres
 N = 1024
@@ -173,7 +173,6 @@ def markdown(rows, info, repeats) -> str:
     o3d_fps = by["open3d: farthest_point_down_sample(1024)"][1]
     fps6 = by["ours stage: FPS fpsample bucket_fps_kdline h=6"][1]
     lines = [
-        START,
         "## Point-cloud preprocessing",
         "",
         "`python benchmarks/bench_pointcloud.py --repeats %d`: one synthetic 640x480 uint16-mm depth frame "
@@ -199,20 +198,10 @@ def markdown(rows, info, repeats) -> str:
         "The result is bit-identical to the whole-image torch reference (checked by the benchmark and "
         "by tests). The processor-step pipeline keeps all H*W points and a mask between steps, so it "
         "pays for the whole image; envs and robots should call `depth_to_cloud`.",
-        END,
     ]
     return "\n".join(lines) + "\n"
 
 
-def write_section(text: str, path: Path = ROOT / "docs" / "benchmarks.md") -> None:
-    """Replace only our marked section; create the file if needed."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    old = path.read_text() if path.exists() else "# Benchmarks\n\n"
-    if START in old and END in old:
-        new = old[: old.index(START)] + text.rstrip("\n") + old[old.index(END) + len(END):]
-    else:
-        new = old.rstrip("\n") + "\n\n" + text
-    path.write_text(new)
 
 
 def main() -> None:
@@ -224,7 +213,7 @@ def main() -> None:
     text = markdown(rows, info, args.repeats)
     print(text)
     if not args.no_write:
-        write_section(text)
+        write_section("bench_pointcloud", text)
 
 
 if __name__ == "__main__":

@@ -63,7 +63,8 @@ class Arx5DeskEnv(gym.Env):
     def __init__(self, task: str = "bowl", episode_length: int | None = None, n_points: int = 1024,
                  width: int = 640, height: int = 480, noise: bool = False, control_hz: float = 10.0,
                  crop_min=None, crop_max=None, max_relative_target: float | None = 0.25,
-                 max_gripper_step_m: float | None = 0.03, terminate_on_success: bool = True):
+                 max_gripper_step_m: float | None = 0.03, terminate_on_success: bool = True,
+                 episode_log: str | None = None):
         from tamma_lerobot.sim.arx5_desk import Arx5DeskSim
 
         super().__init__()
@@ -83,6 +84,8 @@ class Arx5DeskEnv(gym.Env):
         self._steps = 0
         self._completion: float | None = None
         self._last_rgb: np.ndarray | None = None
+        self.episode_log = episode_log
+        self._seed: int | None = None
 
     def _state(self) -> tuple[np.ndarray, float]:
         js = self.sim.joint_state()
@@ -98,6 +101,7 @@ class Arx5DeskEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.sim.reset(seed)
+        self._seed = seed
         self._steps = 0
         self._completion = None
         return self._observation(), {"is_success": False, "task": self.task, "completion_time_s": None}
@@ -115,7 +119,17 @@ class Arx5DeskEnv(gym.Env):
         terminated = self.terminate_on_success and success
         truncated = self._steps >= self._max_episode_steps and not terminated
         info = {"is_success": success, "task": self.task, "completion_time_s": self._completion}
+        if (terminated or truncated) and self.episode_log:
+            self._log_episode(success)
         return self._observation(), float(success), terminated, truncated, info
+
+    def _log_episode(self, success: bool) -> None:
+        """One JSON line per finished episode (lerobot-eval keeps only success and rewards)."""
+        import json
+
+        with open(self.episode_log, "a") as f:
+            f.write(json.dumps({"task": self.task, "seed": self._seed, "success": success, "steps": self._steps,
+                                "completion_time_s": self._completion, "noise": bool(self.sim.noise)}) + "\n")
 
     def render(self) -> np.ndarray:
         return self._last_rgb if self._last_rgb is not None else self.sim.render_rgb()
@@ -140,6 +154,7 @@ class Arx5DeskEnvConfig(EnvConfig):
     noise: bool = False
     crop_min: list[float] | None = None
     crop_max: list[float] | None = None
+    episode_log: str | None = None  # JSON lines: seed, success, completion_time_s per finished episode
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "pointcloud": OBS_POINTCLOUD}
@@ -158,7 +173,8 @@ class Arx5DeskEnvConfig(EnvConfig):
     def gym_kwargs(self) -> dict:
         return {"task": self.task, "episode_length": self.episode_length, "n_points": self.n_points,
                 "width": self.width, "height": self.height, "noise": self.noise,
-                "control_hz": float(self.fps), "crop_min": self.crop_min, "crop_max": self.crop_max}
+                "control_hz": float(self.fps), "crop_min": self.crop_min, "crop_max": self.crop_max,
+                "episode_log": self.episode_log}
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         fns = [functools.partial(Arx5DeskEnv, **self.gym_kwargs) for _ in range(n_envs)]

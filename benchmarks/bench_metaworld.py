@@ -123,8 +123,8 @@ def write_doc(results: list[dict]) -> None:
         "from 1000, 200-step episodes, 10 expert demos per task (seeds 0..).",
         "",
         "| task | policy | demos | steps x batch | train min | steps/s | train peak RSS | final loss "
-        "| success (first 20 seeds) | success (all) | episodes | machine |",
-        "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---|",
+        "| success (first 20 seeds) | success (all) | episodes | machine | note |",
+        "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---|",
     ]
     for r in results:
         rss = f"{r['train_peak_rss_gb']:.1f} GB" if r.get("train_peak_rss_gb") else "n/m"
@@ -133,7 +133,7 @@ def write_doc(results: list[dict]) -> None:
         lines.append(
             f"| {r['task']} | {r['policy']} | {r['demos']} | {r['steps']} x {r['batch_size']} | "
             f"{r['train_s'] / 60:.1f} | {r['steps_per_s']:.2f} | {rss} | {r['final_loss']} | {first20} | "
-            f"{r['pc_success']:.0f}% | {r['n_episodes']} | {r['machine']} |"
+            f"{r['pc_success']:.0f}% | {r['n_episodes']} | {r['machine']} | {r.get('note', '')} |"
         )
     lines += [
         "",
@@ -154,6 +154,7 @@ def main():
     ap.add_argument("--eval-batch", type=int, default=10)
     ap.add_argument("--eval-seed", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--doc-only", action="store_true", help="rebuild the docs table from --results and exit")
     ap.add_argument("--fast-eval", action="store_true",
                     help="also evaluate each DP3 checkpoint with bf16 + TorchScript inference")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_metaworld"))
@@ -164,6 +165,9 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     results_file = Path(a.results)
     results_file.parent.mkdir(parents=True, exist_ok=True)
+    if a.doc_only:
+        write_doc([json.loads(x) for x in results_file.read_text().splitlines() if x.strip()])
+        return
     for task in a.tasks:
         task_dir = out / task
         task_dir.mkdir(exist_ok=True)

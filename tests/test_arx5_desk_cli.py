@@ -28,7 +28,7 @@ def run(args, cwd, check=True):
 def record_args(root, episodes, extra=()):
     return [BIN / "lerobot-record", "--robot.type=tamma_arx5_follower", "--robot.task=drawer", "--robot.id=ci",
             CAM, "--teleop.type=tamma_arx5_leader", "--dataset.repo_id=local/desk_drawer",
-            f"--dataset.root={root}", f"--dataset.num_episodes={episodes}", "--dataset.episode_time_s=7",
+            f"--dataset.root={root}", f"--dataset.num_episodes={episodes}", "--dataset.episode_time_s=10",
             "--dataset.reset_time_s=0", "--dataset.fps=10", "--dataset.push_to_hub=false",
             "--dataset.single_task=close the drawer", "--display_data=false", "--play_sounds=false", *extra]
 

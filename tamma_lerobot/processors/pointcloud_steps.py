@@ -396,7 +396,8 @@ class DepthToCloudStep(ObservationProcessorStep):
                 f"of 1): the step's intrinsics are for {w}x{h}; record at that size or update width/height"
             )
         if self.depth_unit == "mm" and d.dtype.kind == "f":
-            d = d.astype(np.float32)  # LeRobot's video decoder returns float millimetres
+            # LeRobot's video decoder returns float millimetres
+            d = np.clip(np.nan_to_num(d.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0), 0, 65535)
             cloud, _ = depth_to_cloud(np.rint(d).astype(np.uint16), self.intrinsics, self.n_points,
                                       depth_unit="mm", T_base_cam=self._T, crop_min=self.crop_min,
                                       crop_max=self.crop_max, near_m=self.near_m,

@@ -218,7 +218,10 @@ class TammaArx5Follower(Robot):
         missing = [f"{k}.pos" for k in self.config.action_names if f"{k}.pos" not in action]
         if missing:
             raise ValueError(f"{self}: action lacks {missing}; expected {list(self.action_features)}")
-        present = self.last_state if self.last_state is not None else self.backend.read()
+        try:
+            present = self.backend.read()  # clip against where the arm is now, not the last observation
+        except Exception as err:
+            raise self._fault(f"ARX5 arm ({self.backend.kind})", err) from err
         g = clip_gripper(float(action["gripper.pos"]), present.gripper_pos, self.config.max_gripper_step_m)
         try:
             if self.config.action_mode == "eef":

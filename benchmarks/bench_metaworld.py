@@ -90,23 +90,29 @@ def policy_args(policy: str, task: str, root: Path, pc_root: Path) -> list[str]:
 
 def train_eval(policy: str, task: str, root: Path, pc_root: Path, out: Path, a) -> dict:
     train_dir = out / f"train_{policy}"
-    if train_dir.exists():
-        shutil.rmtree(train_dir)
     log = out / f"train_{policy}.log"
-    secs = sh([str(BIN / "lerobot-train"), *policy_args(policy, task, root, pc_root), "--policy.device=cpu",
-               "--policy.push_to_hub=false", f"--steps={a.steps}", f"--batch_size={a.batch_size}",
-               "--num_workers=0", f"--save_freq={a.steps}", "--log_freq=50", f"--seed={a.seed}",
-               "--wandb.enable=false", f"--output_dir={train_dir}"], log)
-    losses = [float(x) for x in re.findall(r"loss:([0-9.]+)", log.read_text())]
     ckpt = train_dir / "checkpoints" / "last" / "pretrained_model"
-    base = {
-        "task": task, "policy": policy, "steps": a.steps, "batch_size": a.batch_size, "demos": a.demos,
-        "train_s": round(secs, 1), "steps_per_s": round(a.steps / secs, 3),
-        "train_peak_rss_gb": PEAK_RSS_GB[str(log)],
-        "final_loss": losses[-1] if losses else None, "eval_seed": a.eval_seed,
-        "machine": f"{os.cpu_count()} CPU cores ({platform.machine()}), no GPU",
-    }
-    rows = [{**base, **evaluate(ckpt, task, out / f"eval_{policy}", out / f"eval_{policy}.log", a)}]
+    row_file = out / f"train_{policy}.json"
+    if a.reuse and row_file.exists() and ckpt.exists():
+        base = json.loads(row_file.read_text())  # evaluate an earlier run's checkpoint again
+    else:
+        if train_dir.exists():
+            shutil.rmtree(train_dir)
+        secs = sh([str(BIN / "lerobot-train"), *policy_args(policy, task, root, pc_root), "--policy.device=cpu",
+                   "--policy.push_to_hub=false", f"--steps={a.steps}", f"--batch_size={a.batch_size}",
+                   "--num_workers=0", f"--save_freq={a.steps}", "--log_freq=50", f"--seed={a.seed}",
+                   "--wandb.enable=false", f"--output_dir={train_dir}"], log)
+        losses = [float(x) for x in re.findall(r"loss:([0-9.]+)", log.read_text())]
+        base = {
+            "task": task, "policy": policy, "steps": a.steps, "batch_size": a.batch_size, "demos": a.demos,
+            "train_s": round(secs, 1), "steps_per_s": round(a.steps / secs, 3),
+            "train_peak_rss_gb": PEAK_RSS_GB[str(log)],
+            "final_loss": losses[-1] if losses else None, "eval_seed": a.eval_seed,
+            "machine": f"{os.cpu_count()} CPU cores ({platform.machine()}), no GPU",
+        }
+        row_file.write_text(json.dumps(base))
+    extra = ["--env.include_pixels=true"] if policy == "diffusion" else []  # the image policy sees the video frames
+    rows = [{**base, **evaluate(ckpt, task, out / f"eval_{policy}", out / f"eval_{policy}.log", a, extra)}]
     if policy == "dp3" and a.fast_eval:
         # the same checkpoint through the opt-in fast inference path, on the same seeds
         fast = ["--policy.inference_dtype=bfloat16", "--policy.inference_backend=torchscript"]
@@ -154,6 +160,7 @@ def main():
     ap.add_argument("--eval-batch", type=int, default=10)
     ap.add_argument("--eval-seed", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--reuse", action="store_true", help="evaluate existing checkpoints instead of retraining")
     ap.add_argument("--doc-only", action="store_true", help="rebuild the docs table from --results and exit")
     ap.add_argument("--fast-eval", action="store_true",
                     help="also evaluate each DP3 checkpoint with bf16 + TorchScript inference")

@@ -201,3 +201,27 @@ def test_config_features_and_vector_env_feed_lerobot():
         assert "is_success" in info
     finally:
         vec.close()
+
+
+def test_pixels_for_image_policies_are_the_recorded_video_frames():
+    """--env.include_pixels=true feeds LeRobot's image policies the frame the recorder stores as
+    observation.images.corner2 (env.render()), rendered once per step."""
+    from lerobot.envs.utils import env_to_policy_features, preprocess_observation
+
+    env = MetaWorldPointCloudEnv(TASK, include_pixels=True)
+    try:
+        obs, _ = env.reset(seed=3)
+        frame = obs["pixels"]["corner2"]
+        assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8
+        assert env.render() is frame
+        plain = MetaWorldPointCloudEnv(TASK)
+        plain.reset(seed=3)
+        assert np.array_equal(plain.render(), frame)
+        plain.close()
+        batch = preprocess_observation({k: (v if k != "pixels" else {"corner2": v["corner2"][None]})
+                                        for k, v in obs.items()})
+        assert batch["observation.images.corner2"].shape == (1, 3, 256, 256)
+    finally:
+        env.close()
+    cfg = MetaWorldPointCloudEnvConfig(task=TASK, include_pixels=True)
+    assert env_to_policy_features(cfg)["observation.images.corner2"].shape == (3, 256, 256)

@@ -166,6 +166,7 @@ class MetaWorldPointCloudEnv(gym.Env):
         fps: int = 80,
         terminate_on_success: bool = True,
         render_mode: str = "rgb_array",
+        include_pixels: bool = False,
     ):
         super().__init__()
         self.task = check_task(task)
@@ -184,12 +185,17 @@ class MetaWorldPointCloudEnv(gym.Env):
         self.render_mode = render_mode
         self._max_episode_steps = int(episode_length)
         self.metadata = {**self.metadata, "render_fps": fps}
-        self.observation_space = spaces.Dict(
-            {
-                "pointcloud": spaces.Box(-np.inf, np.inf, (n_points, 6 if use_pc_color else 3), np.float32),
-                "agent_pos": spaces.Box(-np.inf, np.inf, (AGENT_POS_DIM,), np.float32),
-            }
-        )
+        self.include_pixels = include_pixels
+        self._frame: np.ndarray | None = None
+        obs_spaces = {
+            "pointcloud": spaces.Box(-np.inf, np.inf, (n_points, 6 if use_pc_color else 3), np.float32),
+            "agent_pos": spaces.Box(-np.inf, np.inf, (AGENT_POS_DIM,), np.float32),
+        }
+        if include_pixels:  # the recorded video's frames, for image policies (LeRobot's diffusion)
+            obs_spaces["pixels"] = spaces.Dict(
+                {camera_name: spaces.Box(0, 255, (self.render_size, self.render_size, 3), np.uint8)}
+            )
+        self.observation_space = spaces.Dict(obs_spaces)
         self.action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         self._mw = None
         self._depth_renderer = None
@@ -311,7 +317,12 @@ class MetaWorldPointCloudEnv(gym.Env):
         ).astype(np.float32)
 
     def _observation(self) -> dict[str, np.ndarray]:
-        return {"pointcloud": self._pointcloud(), "agent_pos": self.agent_pos()}
+        obs = {"pointcloud": self._pointcloud(), "agent_pos": self.agent_pos()}
+        self._frame = None
+        if self.include_pixels:
+            self._frame = self.render()
+            obs["pixels"] = {self.camera_name: self._frame}
+        return obs
 
     # ---- gym API --------------------------------------------------------------------
 
@@ -341,6 +352,8 @@ class MetaWorldPointCloudEnv(gym.Env):
         """RGB uint8 (S, S, 3) frame for videos, rotated 180 degrees: MetaWorld's corner cameras
         are mounted upside down (their up axis points at the floor). The cloud is unaffected."""
         self._ensure_sim()
+        if self._frame is not None:  # already rendered for this step's observation
+            return self._frame
         if self._rgb_renderer is None:
             self._rgb_renderer = self._new_renderer(self._mw.model, self.render_size, self.render_size)
         return np.ascontiguousarray(self._render_rgb(self._rgb_renderer)[::-1, ::-1])
@@ -380,6 +393,7 @@ class MetaWorldPointCloudEnvConfig(EnvConfig):
     crop_max: list[float] = field(default_factory=lambda: list(DEFAULT_CROP_MAX))
     render_size: int = 256
     terminate_on_success: bool = True
+    include_pixels: bool = False  # also observe the RGB frames (observation.images.<camera>)
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "pointcloud": OBS_POINTCLOUD}
@@ -399,6 +413,10 @@ class MetaWorldPointCloudEnvConfig(EnvConfig):
                 type=FeatureType.STATE, shape=(self.n_points, 6 if self.use_pc_color else 3)
             ),
         }
+        if self.include_pixels:
+            key = f"pixels/{self.camera_name}"
+            self.features[key] = PolicyFeature(type=FeatureType.VISUAL, shape=(self.render_size, self.render_size, 3))
+            self.features_map[key] = f"observation.images.{self.camera_name}"
 
     @property
     def gym_kwargs(self) -> dict:
@@ -415,6 +433,7 @@ class MetaWorldPointCloudEnvConfig(EnvConfig):
             "render_size": self.render_size,
             "fps": self.fps,
             "terminate_on_success": self.terminate_on_success,
+            "include_pixels": self.include_pixels,
         }
 
     def make_env(self) -> MetaWorldPointCloudEnv:

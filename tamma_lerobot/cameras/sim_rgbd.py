@@ -18,6 +18,7 @@ from lerobot.cameras.configs import CameraConfig
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
 from tamma_lerobot import rig as rigs
+from tamma_lerobot.perception.pointcloud import depth_to_mm_u16
 
 
 @CameraConfig.register_subclass("tamma_sim_rgbd")
@@ -39,9 +40,7 @@ class TammaSimRGBDCameraConfig(CameraConfig):
 
 def depth_m_to_mm_u16(depth_m: np.ndarray) -> np.ndarray:
     """Metres (0/NaN = no return) to the D435's uint16 millimetres (0 = no return), (H, W, 1)."""
-    d = np.nan_to_num(np.asarray(depth_m, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
-    mm = np.clip(np.rint(d * 1000.0), 0, 65535).astype(np.uint16)
-    return mm[..., None]
+    return depth_to_mm_u16(depth_m, "m")[..., None]
 
 
 class TammaSimRGBDCamera(Camera):

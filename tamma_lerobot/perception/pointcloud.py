@@ -455,6 +455,14 @@ def _fast_roi(depth, intrinsics, T_base_cam, crop_min, crop_max):
     return box_pixel_roi(intrinsics, crop_min, crop_max, T_base_cam)
 
 
+def depth_to_mm_u16(depth, unit: str = "m") -> np.ndarray:
+    """Depth in metres ("m") or float millimetres ("mm") to the D435's uint16 millimetres, with
+    NaN/inf/negative as 0 ("no return") and values past 65.535 m clipped."""
+    scale = 1000.0 if unit == "m" else 1.0
+    d = np.nan_to_num(np.asarray(depth, dtype=np.float32) * scale, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.clip(np.rint(d), 0, 65535).astype(np.uint16)
+
+
 def box_description(crop_min, crop_max, frame_name: str) -> str:
     """How the crop box is named in errors: its bounds and the frame they are written in."""
     if crop_min is None or crop_max is None:

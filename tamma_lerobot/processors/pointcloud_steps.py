@@ -34,6 +34,7 @@ from tamma_lerobot.perception.pointcloud import (
     box_description,
     crop_mask,
     depth_to_cloud,
+    depth_to_mm_u16,
     depth_to_points,
     sample_fixed,
 )
@@ -396,14 +397,7 @@ class DepthToCloudStep(ObservationProcessorStep):
                 f"of 1): the step's intrinsics are for {w}x{h}; record at that size or update width/height"
             )
         if self.depth_unit == "mm" and d.dtype.kind == "f":
-            # LeRobot's video decoder returns float millimetres
-            d = np.clip(np.nan_to_num(d.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0), 0, 65535)
-            cloud, _ = depth_to_cloud(np.rint(d).astype(np.uint16), self.intrinsics, self.n_points,
-                                      depth_unit="mm", T_base_cam=self._T, crop_min=self.crop_min,
-                                      crop_max=self.crop_max, near_m=self.near_m,
-                                      far_m=math.inf if self.far_m is None else self.far_m,
-                                      frame_name=self.frame_name)
-            return cloud
+            d = depth_to_mm_u16(d, "mm")  # LeRobot's video decoder returns float millimetres
         cloud, _ = depth_to_cloud(d, self.intrinsics, self.n_points, depth_unit=self.depth_unit, T_base_cam=self._T,
                                   crop_min=self.crop_min, crop_max=self.crop_max, near_m=self.near_m,
                                   far_m=math.inf if self.far_m is None else self.far_m, frame_name=self.frame_name)

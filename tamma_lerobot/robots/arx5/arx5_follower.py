@@ -75,7 +75,6 @@ class TammaArx5Follower(Robot):
         self.cameras = make_cameras_from_configs(config.cameras)
         self.backend = backend if backend is not None else self._make_backend(config)
         self._connected = False
-        self.last_state = None
 
     @staticmethod
     def _make_backend(config: TammaArx5FollowerConfig) -> Arx5Backend:
@@ -144,7 +143,7 @@ class TammaArx5Follower(Robot):
             for cam in self.cameras.values():
                 cam.connect()
             self._publish_camera_info()
-            self.last_state = self.backend.read()
+            self.backend.read()  # the arm answers before we report connected
         except Exception:
             self._safe_stop()
             self._connected = False
@@ -189,7 +188,6 @@ class TammaArx5Follower(Robot):
             state = self.backend.read()
         except Exception as err:
             raise self._fault(f"ARX5 arm ({self.backend.kind})", err) from err
-        self.last_state = state
         obs: dict = {}
         pos = [*state.pos, state.gripper_pos]
         obs.update({f"{m}.pos": float(v) for m, v in zip(self.config.motor_names, pos, strict=True)})

@@ -39,6 +39,7 @@ class TammaArx5Leader(Teleoperator):
         self._backend = backend
         self._connected = False
         self._expert = None
+        self._expert_sim = None
         self._expert_episode = None
         self.last_feedback: dict | None = None
 
@@ -86,10 +87,10 @@ class TammaArx5Leader(Teleoperator):
         sim = rigs.require(self.config.rig, "sim", "MuJoCo desk simulator",
                            "the sim leader drives the sim follower: use --robot.backend=sim with the same rig")
         episode = rigs.get(self.config.rig, "sim_episode")
-        if self._expert is None or episode != self._expert_episode or getattr(self._expert, "sim", sim) is not sim:
+        if self._expert is None or episode != self._expert_episode or self._expert_sim is not sim:
             self._expert = sim.expert()
             self._expert.reset(sim)
-            self._expert.sim = sim
+            self._expert_sim = sim
             self._expert_episode = dict(episode) if episode else None
         q, g = self._expert.act(sim)
         return {**{f"{j}.pos": float(v) for j, v in zip(JOINT_NAMES, q, strict=True)}, "gripper.pos": float(g)}
@@ -140,4 +141,4 @@ class TammaArx5Leader(Teleoperator):
                 self._backend.disconnect()
         finally:
             self._connected = False
-            self._expert = None
+            self._expert = self._expert_sim = None

@@ -48,10 +48,15 @@ def sh(cmd, log: Path) -> float:
 
 def record(task: str, out: Path, a) -> None:
     root = out / "rec"
-    if (root / "meta" / "info.json").exists():
-        return
     n = a.demos or DEMOS[task]
-    sh([BIN / "lerobot-record", "--robot.type=tamma_arx5_follower", f"--robot.task={task}", "--robot.id=bench",
+    resume = []
+    if (root / "meta" / "info.json").exists():
+        have = json.loads((root / "meta" / "info.json").read_text())["total_episodes"]
+        if have >= n:
+            return
+        resume = ["--resume=true"]  # an interrupted recording: keep its episodes, continue with the next scenes
+        n -= have
+    sh([BIN / "lerobot-record", *resume, "--robot.type=tamma_arx5_follower", f"--robot.task={task}", "--robot.id=bench",
         f"--robot.sim_seed={a.demo_seed}", "--teleop.type=tamma_arx5_leader", f"--dataset.repo_id=local/desk_{task}",
         f"--dataset.root={root}", f"--dataset.num_episodes={n}", f"--dataset.episode_time_s={EPISODE_S[task]}",
         "--dataset.reset_time_s=0", "--dataset.fps=10", "--dataset.push_to_hub=false",
@@ -122,7 +127,7 @@ def write_doc(results: list[dict]) -> None:
     ]
     for r in results:
         ps, pt = PAPER[r["task"]]
-        c, n = r["clean"], r.get("noisy") or {}
+        c, n = r.get("clean") or {"pc_success": float("nan"), "completion_s": None, "n_episodes": 0}, r.get("noisy") or {}
         lines.append(
             f"| {r['task']} | {r['demos']} ({r['demo_frames']}) | {r['steps']} x {r['batch_size']} | "
             f"{r['train_s'] / 60:.1f} | {c['pc_success']:.0f}% | "
@@ -146,7 +151,8 @@ def main():
     ap.add_argument("--eval-episodes", type=int, default=20)
     ap.add_argument("--eval-batch", type=int, default=5)
     ap.add_argument("--eval-seed", type=int, default=1000)
-    ap.add_argument("--no-noise-eval", action="store_true")
+    ap.add_argument("--eval", choices=["both", "clean", "noise"], default="both",
+                    help="which depth to evaluate on; the other is kept from an earlier run of the same checkpoint")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_arx5_desk"))
     a = ap.parse_args()
     base = Path(a.out)
@@ -164,13 +170,21 @@ def main():
             (out / "train_row.json").write_text(json.dumps(row))
         if "eval" in a.stages:
             row = json.loads((out / "train_row.json").read_text())
-            row["clean"] = evaluate(task, out, a, noise=False)
-            if not a.no_noise_eval:
+            rows = [json.loads(x) for x in results_file.read_text().splitlines() if x.strip()] \
+                if results_file.exists() else []
+            previous = [r for r in rows if r["task"] == task and r["steps"] == row["steps"]
+                        and r["batch_size"] == row["batch_size"] and r["train_s"] == row["train_s"]]
+            if previous:  # the same checkpoint: keep the evaluation not repeated now
+                row = {**previous[-1], **row, "note": previous[-1].get("note", "")}
+            if a.eval in ("both", "clean"):
+                row["clean"] = evaluate(task, out, a, noise=False)
+            if a.eval in ("both", "noise"):
                 row["noisy"] = evaluate(task, out, a, noise=True)
+                row["note"] = ""
             print(json.dumps(row), flush=True)
             with open(results_file, "a") as f:
                 f.write(json.dumps(row) + "\n")
-            rows = [json.loads(x) for x in results_file.read_text().splitlines() if x.strip()]
+            rows.append(row)
             latest = {r["task"]: r for r in rows}
             write_doc([latest[t] for t in DEMOS if t in latest])
 

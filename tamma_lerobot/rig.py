@@ -21,6 +21,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from typing import Any
 
+DEFAULT_RIG = "default"
 _lock = threading.RLock()
 _slots: dict[str, dict[str, Any]] = defaultdict(dict)
 _episode_callbacks: dict[str, dict[str, Callable[[str], None]]] = defaultdict(dict)

@@ -96,7 +96,8 @@ def test_pointclouds_train_eval_rollout(recorded, tmp_path):
 
 def test_camera_failure_mid_recording_keeps_saved_episodes(tmp_path):
     """The camera times out during episode 2: the arm is damped, the error names the camera, and
-    episode 1 stays on disk in a dataset LeRobot loads."""
+    episode 1 stays on disk in a dataset LeRobot loads; ``--resume=true`` then continues with the
+    next scene, not the first one again."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     root = tmp_path / "rec"
@@ -109,3 +110,9 @@ def test_camera_failure_mid_recording_keeps_saved_episodes(tmp_path):
     assert "camera 'd435'" in log and "damping mode" in log
     ds = LeRobotDataset("local/desk_drawer", root=root)
     assert ds.meta.total_episodes == 1 and len(ds) == ds.meta.total_frames > 0
+
+    run(record_args(root, 1, ["--resume=true"]), tmp_path)
+    ds = LeRobotDataset("local/desk_drawer", root=root)
+    assert ds.meta.total_episodes == 2
+    episodes = [json.loads(x) for x in (root / "meta" / "tamma_episodes.jsonl").read_text().splitlines()]
+    assert [(e["episode_index"], e["seed"]) for e in episodes] == [(0, 0), (1, 1)]

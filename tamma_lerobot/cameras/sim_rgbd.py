@@ -1,6 +1,7 @@
-"""A simulated RGB-D camera (``type: tamma_sim_rgbd``): the D435 mount of the MuJoCo desk.
+"""A simulated RGB-D camera (``type: tamma_sim_rgbd``): the D435 of a simulated robot.
 
-It renders the simulator that the sim ARX5 follower of the same rig owns, once per simulated
+It renders the simulator that the sim robot of the same rig owns (the ARX5 desk's fixed D435, or
+the mobile Panda's wrist camera), once per simulated
 instant (colour and depth come from the same render), and returns what LeRobot's RealSense camera
 returns: RGB uint8 (H, W, 3) and depth uint16 millimetres (H, W, 1), 0 meaning "no depth". The
 D435-like noise model is the simulator's (``noise: true``). ``fault_after_reads`` makes the camera
@@ -68,7 +69,7 @@ class TammaSimRGBDCamera(Camera):
     def connect(self, warmup: bool = True) -> None:
         if self._sim is not None:
             raise DeviceAlreadyConnectedError(f"{self} already connected")
-        sim = rigs.require(self.config.rig, "sim", "MuJoCo desk simulator",
+        sim = rigs.require(self.config.rig, "sim", "robot simulator",
                            "connect a sim robot first (--robot.backend=sim) with the same rig name")
         if (sim.camera_intrinsics.width, sim.camera_intrinsics.height) != (self.config.width, self.config.height):
             raise ValueError(
@@ -89,8 +90,8 @@ class TammaSimRGBDCamera(Camera):
             "depth_unit": "mm",
             "depth_scale_m": 0.001,
             "aligned_to_color": True,
-            "T_base_cam": np.asarray(sim.T_base_cam).tolist(),
-            "frame": "arx5 base",
+            "T_base_cam": None if sim.T_base_cam is None else np.asarray(sim.T_base_cam).tolist(),
+            "frame": getattr(sim, "camera_frame", "arx5 base"),
             "camera_convention": "opencv (x right, y down, z forward)",
             "noise_model": bool(self.config.noise),
         }

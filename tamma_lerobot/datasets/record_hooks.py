@@ -10,6 +10,8 @@ episode, when devices of ours are connected (see ``tamma_lerobot.rig``):
 - ``meta/tamma_episodes.jsonl`` gets one line per saved episode of a simulated rig: scene seed,
   task, success from the simulator state, simulated time.
 - the simulated scene moves to its next seed (a discarded episode restarts the same seed).
+- ``lerobot-record --resume=true`` on such a dataset continues with the scene after the last saved
+  one, so an interrupted recording resumes without repeating scenes.
 
 The dataset itself is LeRobot's, untouched: both files are sidecars that LeRobot ignores. Set
 ``TAMMA_RECORD_HOOKS=0`` to disable.
@@ -62,6 +64,22 @@ def _log_sim_episodes(root: Path, episode_index: int) -> None:
             f.write(json.dumps(entry) + "\n")
 
 
+def next_sim_seeds(root: Path) -> dict[str, int]:
+    """Per rig, the seed after the last saved simulated episode in ``meta/tamma_episodes.jsonl``."""
+    path = Path(root) / EPISODES_FILE
+    seeds: dict[str, int] = {}
+    if not path.is_file():
+        return seeds
+    for line in path.read_text().splitlines():
+        if not line.strip():
+            continue
+        entry = json.loads(line)
+        if entry.get("seed") is not None:
+            rig = entry.get("rig", rigs.DEFAULT_RIG)
+            seeds[rig] = max(seeds.get(rig, 0), int(entry["seed"]) + 1)
+    return seeds
+
+
 def install() -> bool:
     if os.environ.get("TAMMA_RECORD_HOOKS", "1") == "0":
         return False
@@ -71,6 +89,7 @@ def install() -> bool:
         return True
     original_save = LeRobotDataset.save_episode
     original_clear = LeRobotDataset.clear_episode_buffer
+    original_resume = LeRobotDataset.resume.__func__
 
     @functools.wraps(original_save)
     def save_episode(self, *args, **kwargs):
@@ -92,7 +111,18 @@ def install() -> bool:
             rigs.episode_boundary("discarded")
         return out
 
+    @functools.wraps(original_resume)
+    def resume(cls, *args, **kwargs):
+        dataset = original_resume(cls, *args, **kwargs)
+        try:
+            for rig, seed in next_sim_seeds(dataset.root).items():
+                rigs.publish(rig, "sim_resume_seed", seed)  # read by the sim backends at connect()
+        except Exception:  # noqa: BLE001 - resuming must not fail over a sidecar
+            logger.exception("could not read %s in %s", EPISODES_FILE, dataset.root)
+        return dataset
+
     save_episode._tamma_hook = True
     LeRobotDataset.save_episode = save_episode
     LeRobotDataset.clear_episode_buffer = clear_episode_buffer
+    LeRobotDataset.resume = classmethod(resume)
     return True

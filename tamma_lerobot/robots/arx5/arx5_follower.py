@@ -26,6 +26,7 @@ from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
 from tamma_lerobot import rig as rigs
+from tamma_lerobot.cameras.info import publish_camera_info
 from tamma_lerobot.robots.arx5.backends import (
     Arx5Backend,
     Arx5SetupError,
@@ -151,20 +152,8 @@ class TammaArx5Follower(Robot):
         logger.info("%s connected (%s backend)", self, self.backend.kind)
 
     def _publish_camera_info(self) -> None:
-        """Intrinsics, depth scale and T_base_cam of each camera, for recordings to carry. A
-        calibration file from ``tamma-calibrate-camera`` overrides what the camera reports."""
-        from tamma_lerobot.calibration import camera_calibration_path, load_camera_calibration
-
-        for name, cam in self.cameras.items():
-            info = cam.camera_info() if hasattr(cam, "camera_info") else {"type": type(cam).__name__}
-            path = camera_calibration_path(self.name, self.id or "default", name)
-            if path.is_file():
-                calib = load_camera_calibration(path)
-                info.update(intrinsics=calib.intrinsics.to_dict(), distortion=list(calib.distortion),
-                            T_base_cam=calib.T_base_cam.tolist() if calib.T_base_cam is not None else None,
-                            calibration_file=str(path))
-            info["robot_type"] = self.name
-            rigs.publish(self.config.rig, f"camera/{name}", info)
+        """Intrinsics, depth scale and T_base_cam of each camera, for recordings to carry."""
+        publish_camera_info(self.config.rig, self.name, self.id, self.cameras)
 
     def _safe_stop(self) -> None:
         try:

@@ -228,6 +228,10 @@ class SimArx5Backend(Arx5Backend):
     def connect(self) -> None:
         from tamma_lerobot.sim.arx5_desk import Arx5DeskSim
 
+        resume = rigs.get(self.rig, "sim_resume_seed")
+        if resume is not None and resume > self.seed:  # lerobot-record --resume: no scene twice
+            logger.info("resuming a recording: first scene seed %d (after the dataset's last)", resume)
+            self.seed = resume
         self.sim = Arx5DeskSim(self.task, control_hz=self.control_hz, width=self.width, height=self.height,
                                noise=self.noise, seed=self.seed)
         self.sim.reset(self.seed)

@@ -1,0 +1,385 @@
+"""Backends of the mobile Panda: ``real`` (panda-python + the Slamware REST agent) and ``sim``
+(the MuJoCo room, ``tamma_lerobot.sim.tamma_room``).
+
+Both give the robot class the same things: a ``MobileState`` read, arm joint + gripper commands, a
+base velocity command (body frame), a non-blocking navigation goal, the wrist camera pose and a
+safe stop. SDKs are imported only by the backend that needs them.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from tamma_lerobot import rig as rigs
+from tamma_lerobot.robots.mobile_panda import geometry
+from tamma_lerobot.robots.mobile_panda.assets import READY_Q
+from tamma_lerobot.robots.mobile_panda.kinematics import PandaKinematics
+
+logger = logging.getLogger(__name__)
+
+
+class MobilePandaSetupError(RuntimeError):
+    """Missing SDK, unreachable device or bad setup; the message names the fix."""
+
+
+class NavigationGoalFailed(RuntimeError):
+    """The base could not reach its navigation goal."""
+
+
+@dataclass
+class MobileState:
+    q: np.ndarray  # (7,) rad
+    qd: np.ndarray  # (7,) rad/s
+    tau: np.ndarray  # (7,) Nm
+    gripper: float  # opening (m)
+    base_pose: np.ndarray  # (3,) x, y (m), yaw (rad) in the map
+    base_vel: np.ndarray  # (2,) forward m/s, yaw rate rad/s (body frame)
+    goal_status: str  # "idle" | "moving" | "reached" | "failed"
+
+
+def wrap_angle(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class MobileBackend:
+    kind = "abstract"
+
+    def connect(self) -> None: ...
+    def disconnect(self) -> None: ...
+    def read(self) -> MobileState: ...
+    def command_arm(self, q: np.ndarray, gripper: float) -> None: ...
+    def command_base_velocity(self, v: float, w: float) -> None: ...
+    def command_base_goal(self, x: float, y: float, yaw: float) -> None: ...
+    def advance(self) -> None:
+        """End of one control period (the simulator steps here; hardware runs on its own)."""
+
+    def T_map_cam(self, state: MobileState) -> np.ndarray: ...
+    def safe_stop(self) -> None: ...
+
+
+# ---- simulation ----------------------------------------------------------------------------------
+
+
+class RoomWristView:
+    """What ``tamma_sim_rgbd`` renders: the room simulator seen from the wrist camera."""
+
+    camera_frame = "map (T_map_cam changes every frame: see the wrist_cam_* observation)"
+    T_base_cam = None
+
+    def __init__(self, sim):
+        from tamma_lerobot.perception.pointcloud import PinholeIntrinsics
+
+        self.sim = sim
+        self.camera_intrinsics = PinholeIntrinsics.from_dict(sim.intrinsics())
+
+    @property
+    def time_s(self) -> float:
+        return float(self.sim.time_s)
+
+    def render_rgbd(self) -> tuple[np.ndarray, np.ndarray]:
+        view = self.sim.render_wrist()
+        return view["rgb"], view["depth"]
+
+
+class SimMobileBackend(MobileBackend):
+    """The MuJoCo room. ``advance`` steps one control period. Navigation goals are followed with our
+    A* planner on the base's map (in the simulator: the scene's geometry in the base's height band,
+    what a complete mapping run gives), the way the Slamware agent follows MoveTo on hardware."""
+
+    kind = "sim"
+
+    def __init__(self, layout: str, seed: int, control_hz: float, width: int, height: int, rig: str):
+        self.layout, self.seed, self.control_hz = layout, seed, control_hz
+        self.width, self.height, self.rig = width, height, rig
+        self.sim = None
+        self._goal = None
+        self._follower = None
+        self._goal_status = "idle"
+        self._grid = None
+        self._kin = PandaKinematics()
+
+    def connect(self) -> None:
+        from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+        self.sim = TammaRoomSim(layout=self.layout, seed=self.seed, width=self.width, height=self.height,
+                                control_hz=self.control_hz)
+        self.sim.reset(self.seed)
+        rigs.publish(self.rig, "sim", RoomWristView(self.sim))
+        rigs.publish(self.rig, "room_sim", self.sim)
+
+    def disconnect(self) -> None:
+        if self.sim is not None:
+            self.safe_stop()
+        rigs.withdraw(self.rig, "room_sim", self.sim)
+        self.sim = None
+
+    def _s(self):
+        if self.sim is None:
+            raise MobilePandaSetupError("mobile Panda sim backend used before connect()")
+        return self.sim
+
+    def read(self) -> MobileState:
+        s = self._s()
+        return MobileState(np.asarray(s.arm_q(), float), np.asarray(s.arm_qd(), float),
+                           np.asarray(s.arm_effort(), float), float(s.gripper_width()),
+                           np.asarray(s.base_pose(), float), np.asarray(self._base_vel(), float), self._goal_status)
+
+    def _base_vel(self):
+        v = getattr(self._s(), "base_velocity", None)
+        return v() if callable(v) else (0.0, 0.0)
+
+    def command_arm(self, q: np.ndarray, gripper: float) -> None:
+        s = self._s()
+        s.set_arm_target(np.asarray(q, float))
+        s.set_gripper(float(gripper))
+
+    def command_base_velocity(self, v: float, w: float) -> None:
+        self._goal, self._follower, self._goal_status = None, None, "idle"
+        self._s().set_base_velocity(float(v), float(w))
+
+    def base_map(self):
+        """The occupancy grid the simulated base navigates on (built once per scene)."""
+        if self._grid is None:
+            from tamma_lerobot.planning.navigation import occupancy_from_points
+            from tamma_lerobot.sim.tamma_room.sim import surface_points
+
+            pts = surface_points(self._s().collision_world(include_objects=False), spacing=0.025)
+            self._grid = occupancy_from_points(pts, resolution=0.05, z_min=0.05, z_max=1.9,
+                                               bounds=self._s().room_bounds())
+        return self._grid
+
+    def command_base_goal(self, x: float, y: float, yaw: float) -> None:
+        from tamma_lerobot.planning.navigation import NavigationError, WaypointFollower, plan_path, simplify_path
+
+        goal = (float(x), float(y), float(yaw))
+        if self._goal is not None and np.allclose(goal[:2], self._goal[:2], atol=0.01) and \
+                abs(wrap_angle(goal[2] - self._goal[2])) < math.radians(1):
+            return  # the same goal: keep following
+        pose = self._s().base_pose()
+        try:
+            path = plan_path(self.base_map(), pose[:2], goal[:2])
+        except NavigationError as err:
+            self._goal_status = "failed"
+            raise NavigationGoalFailed(f"navigation goal ({x:.2f}, {y:.2f}) refused: {err}") from err
+        self._goal = goal
+        self._follower = WaypointFollower(simplify_path(self.base_map(), path), final_yaw=goal[2])
+        self._goal_status = "moving"
+
+    def advance(self) -> None:
+        s = self._s()
+        if self._follower is not None and self._goal_status == "moving":
+            cmd = self._follower.command(s.base_pose(), self.base_map())
+            if cmd.done:
+                s.set_base_velocity(0.0, 0.0)
+                self._goal_status = "reached"
+            else:
+                s.set_base_velocity(cmd.v, cmd.w)
+        s.step()
+
+    def T_map_cam(self, state: MobileState) -> np.ndarray:
+        return np.asarray(self._s().T_map_cam(), float)
+
+    def safe_stop(self) -> None:
+        s = self.sim
+        if s is None:
+            return
+        self._goal, self._follower = None, None
+        s.set_base_velocity(0.0, 0.0)
+        s.set_arm_target(np.asarray(s.arm_q(), float))  # hold where it is
+
+
+# ---- hardware ------------------------------------------------------------------------------------
+
+
+def import_panda_py():
+    try:
+        import panda_py
+        import panda_py.libfranka  # noqa: F401
+    except ImportError as err:
+        raise MobilePandaSetupError(
+            f"panda-python is not installed ({err}): pip install 'lerobot_policy_tamma[franka]' "
+            "(panda-python 1.1.1 bundles libfranka 0.9.2, the last one for the Panda)") from err
+    return panda_py
+
+
+class RealMobileBackend(MobileBackend):
+    """panda-python's joint-position controller for the arm and libfranka's gripper over FCI; the
+    Slamware REST agent for the base.
+
+    The agent has no velocity command over REST: a velocity action becomes a short MoveTo goal
+    ``velocity_horizon_s`` ahead (a turn in place for pure rotation), replaced by the next action.
+    Prefer ``base_action=goal`` on hardware."""
+
+    kind = "real"
+
+    def __init__(self, fci_host: str, base_host: str, base_port: int, timeout_s: float,
+                 T_hand_cam: np.ndarray | None = None, panda_py_module=None, slamware_client=None,
+                 velocity_horizon_s: float = 0.5, gripper_speed_mps: float = 0.05):
+        self.fci_host, self.base_host, self.base_port, self.timeout_s = fci_host, base_host, base_port, timeout_s
+        self._panda_py = panda_py_module
+        self._client = slamware_client
+        self.panda = self.gripper = self.ctrl = None
+        self._kin = PandaKinematics(T_hand_cam)
+        self.velocity_horizon_s = velocity_horizon_s
+        self.gripper_speed = gripper_speed_mps
+        self._goal = None
+        self._action_id = None
+        self._goal_status = "idle"
+        self._last_gripper_cmd = None
+        self._last_base = (0.0, 0.0)
+        self._gripper_worker = LatestWorker(self._run_gripper, "panda gripper")
+
+    def connect(self) -> None:
+        from tamma_lerobot.robots.mobile_panda.slamware import SlamwareClient
+
+        pp = self._panda_py or import_panda_py()
+        try:
+            self.panda = pp.Panda(self.fci_host)
+            self.gripper = pp.libfranka.Gripper(self.fci_host)
+        except Exception as err:
+            raise MobilePandaSetupError(
+                f"cannot reach the Panda's FCI at {self.fci_host} ({type(err).__name__}: {err}): in Desk unlock "
+                "the brakes and enable FCI, and check robot.fci_host") from err
+        self.ctrl = pp.controllers.JointPosition()
+        self.panda.start_controller(self.ctrl)
+        if self._client is None:
+            self._client = SlamwareClient(self.base_host, self.base_port, timeout_s=self.timeout_s)
+        self._client.get_pose()  # the base answers before we report connected
+
+    def disconnect(self) -> None:
+        try:
+            self.safe_stop()
+        finally:
+            if self._client is not None and hasattr(self._client, "close"):
+                self._client.close()
+
+    def read(self) -> MobileState:
+        st = self.panda.get_state()
+        g = self.gripper.read_once()
+        x, y, yaw = self._client.get_pose()
+        if self._action_id is not None and self._goal_status == "moving":
+            status = self._client.action_status(self._action_id)
+            if status.done:
+                self._goal_status = "reached" if status.succeeded else "failed"
+        return MobileState(np.asarray(st.q, float), np.asarray(st.dq, float), np.asarray(st.tau_J, float),
+                           float(g.width), np.array([x, y, yaw]), np.asarray(self._last_base, float),
+                           self._goal_status)
+
+    def command_arm(self, q: np.ndarray, gripper: float) -> None:
+        self.ctrl.set_control(np.asarray(q, float))
+        if self._last_gripper_cmd is None or abs(gripper - self._last_gripper_cmd) > 0.002:
+            before = self._last_gripper_cmd if self._last_gripper_cmd is not None else self.gripper.read_once().width
+            closing = gripper < before
+            self._last_gripper_cmd = float(gripper)
+            self._gripper_worker.submit(float(gripper), closing)
+
+    def _run_gripper(self, width: float, closing: bool) -> None:
+        # libfranka's gripper calls block until the motion ends: they run off the control loop. A
+        # closing command grasps with the seed setup's 5 N so that it holds an object.
+        if closing:
+            self.gripper.grasp(width, self.gripper_speed, geometry.GRIPPER_FORCE_N, 0.08, 0.08)
+        else:
+            self.gripper.move(width, self.gripper_speed)
+
+    def command_base_velocity(self, v: float, w: float) -> None:
+        self._last_base = (v, w)
+        if abs(v) < 1e-3 and abs(w) < 1e-3:
+            if self._action_id is not None:
+                self._client.cancel()
+                self._action_id = None
+            return
+        x, y, yaw = self._client.get_pose()
+        h = self.velocity_horizon_s
+        if abs(v) < 1e-3:
+            self._action_id = self._client.rotate(w * h)
+        else:
+            nyaw = yaw + w * h
+            self._action_id = self._client.move_to(x + v * h * math.cos(nyaw), y + v * h * math.sin(nyaw), None,
+                                                   precise=False)
+        self._goal, self._goal_status = None, "moving"
+
+    def command_base_goal(self, x: float, y: float, yaw: float) -> None:
+        goal = (float(x), float(y), float(yaw))
+        if self._goal is not None and np.allclose(goal[:2], self._goal[:2], atol=0.01) and \
+                abs(wrap_angle(goal[2] - self._goal[2])) < math.radians(1):
+            return
+        self._action_id = self._client.move_to(*goal, precise=True)
+        self._goal, self._goal_status = goal, "moving"
+
+    def T_map_cam(self, state: MobileState) -> np.ndarray:
+        return self._kin.T_map_cam(state.base_pose, state.q)
+
+    def safe_stop(self) -> None:
+        errors = []
+        if self._client is not None:
+            try:
+                self._client.cancel()
+            except Exception as err:  # noqa: BLE001
+                errors.append(f"base: {err}")
+        self._goal, self._action_id, self._last_base = None, None, (0.0, 0.0)
+        if self.panda is not None:
+            try:
+                self.panda.stop_controller()  # the Panda holds its pose with the brakes' controller
+            except Exception as err:  # noqa: BLE001
+                errors.append(f"arm: {err}")
+        if errors:
+            logger.error("safe stop incomplete: %s", "; ".join(errors))
+
+
+class LatestWorker:
+    """Runs ``fn(*args)`` on one background thread; a newer request replaces one not yet started.
+    The first exception is kept and raised by the next ``submit`` (so a gripper fault surfaces in the
+    control loop)."""
+
+    def __init__(self, fn, name: str):
+        import threading
+
+        self.fn, self.name = fn, name
+        self._cv = threading.Condition()
+        self._pending = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, *args) -> None:
+        with self._cv:
+            if self._error is not None:
+                err, self._error = self._error, None
+                raise RuntimeError(f"{self.name} failed: {type(err).__name__}: {err}") from err
+            self._pending = args
+            self._cv.notify()
+
+    def wait_idle(self, timeout_s: float = 5.0) -> None:
+        import time
+
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            with self._cv:
+                if self._pending is None and not self._busy:
+                    return
+            time.sleep(0.005)
+
+    _busy = False
+
+    def _loop(self) -> None:
+        while True:
+            with self._cv:
+                while self._pending is None:
+                    self._cv.wait()
+                args, self._pending = self._pending, None
+                self._busy = True
+            try:
+                self.fn(*args)
+            except BaseException as err:  # noqa: BLE001 - reported by the next submit
+                with self._cv:
+                    self._error = err
+            finally:
+                self._busy = False
+
+
+def ready_pose() -> np.ndarray:
+    return np.asarray(READY_Q, float)

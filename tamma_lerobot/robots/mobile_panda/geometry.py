@@ -1,0 +1,64 @@
+"""The mobile manipulator's fixed geometry and limits: one definition for the simulator, the
+planners and the robot class.
+
+Frames (all right-handed, z up unless stated):
+
+- ``map``: the world; the base pose is (x, y, yaw) of ``base`` in ``map``.
+- ``base``: the Hermes base centre on the floor, x forward.
+- ``arm``: the Panda's ``panda_link0``, fixed on the base at ``T_BASE_ARM``.
+- ``hand``: the Panda's ``panda_hand`` link; ``tcp`` is ``panda_hand_tcp`` (between the fingertips).
+- ``cam``: the wrist RGB-D camera, OpenCV convention (x right, y down, z forward), fixed on the hand
+  at ``T_HAND_CAM``.
+
+Numbers: the Hermes footprint is about 0.52 x 0.47 m (we use a 0.30 m radius disc, margin
+included); the Panda sits on a riser; the seed paper caps the base at 1 m/s and the arm's
+Cartesian speed at 0.2 m/s; the camera is a D435 (640x480 depth aligned to colour).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _T(rot: np.ndarray, trans) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rot
+    T[:3, 3] = trans
+    return T
+
+
+BASE_RADIUS_M = 0.30
+BASE_HEIGHT_M = 0.40  # top of the base + riser, where panda_link0 sits
+T_BASE_ARM = _T(np.eye(3), [0.12, 0.0, BASE_HEIGHT_M])
+
+# camera on the hand: looks along the hand's approach axis (+z of panda_hand), offset to the side
+# of the fingers so they stay out of most of the image
+T_HAND_CAM = _T(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), [0.06, 0.0, 0.04])
+
+# D435 colour-aligned depth at 640x480 (typical factory intrinsics)
+CAMERA_WIDTH, CAMERA_HEIGHT = 640, 480
+CAMERA_FX, CAMERA_FY, CAMERA_CX, CAMERA_CY = 615.0, 615.0, 320.0, 240.0
+DEPTH_NEAR_M, DEPTH_FAR_M = 0.1, 6.0
+
+BASE_MAX_LIN_MPS = 1.0
+BASE_MAX_ANG_RPS = 1.0
+ARM_MAX_CART_MPS = 0.2
+GRIPPER_MAX_WIDTH_M = 0.08
+GRIPPER_FORCE_N = 5.0
+
+
+def camera_intrinsics(width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT) -> dict:
+    """The D435 intrinsics scaled to ``width`` x ``height`` (same field of view)."""
+    sx, sy = width / CAMERA_WIDTH, height / CAMERA_HEIGHT
+    return {"fx": CAMERA_FX * sx, "fy": CAMERA_FY * sy, "cx": (CAMERA_CX + 0.5) * sx - 0.5,
+            "cy": (CAMERA_CY + 0.5) * sy - 0.5, "width": int(width), "height": int(height)}
+
+
+def base_pose_matrix(x: float, y: float, yaw: float) -> np.ndarray:
+    """``T_map_base`` from the planar pose."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return _T(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), [x, y, 0.0])
+
+
+def T_map_arm(base_pose) -> np.ndarray:
+    return base_pose_matrix(*base_pose) @ T_BASE_ARM

@@ -60,7 +60,8 @@ def record(task: str, out: Path, a) -> None:
         f"--robot.sim_seed={a.demo_seed}", "--teleop.type=tamma_arx5_leader", f"--dataset.repo_id=local/desk_{task}",
         f"--dataset.root={root}", f"--dataset.num_episodes={n}", f"--dataset.episode_time_s={EPISODE_S[task]}",
         "--dataset.reset_time_s=0", "--dataset.fps=10", "--dataset.push_to_hub=false",
-        f"--dataset.single_task={TASK_TEXT[task]}", "--display_data=false", "--play_sounds=false"],
+        f"--dataset.single_task={TASK_TEXT[task]}", "--display_data=false", "--play_sounds=false",
+        f"--robot.sim_noise={str(a.d435_demos).lower()}"],
        out / "record.log")
 
 
@@ -127,9 +128,10 @@ def write_doc(results: list[dict]) -> None:
     ]
     for r in results:
         ps, pt = PAPER[r["task"]]
+        label = r["task"] + (" (demos with D435 noise)" if r.get("d435_demos") else "")
         c, n = r.get("clean") or {"pc_success": float("nan"), "completion_s": None, "n_episodes": 0}, r.get("noisy") or {}
         lines.append(
-            f"| {r['task']} | {r['demos']} ({r['demo_frames']}) | {r['steps']} x {r['batch_size']} | "
+            f"| {label} | {r['demos']} ({r['demo_frames']}) | {r['steps']} x {r['batch_size']} | "
             f"{r['train_s'] / 60:.1f} | {c['pc_success']:.0f}% | "
             f"{(str(round(n['pc_success'])) + '%') if n else 'n/m'} | {c['completion_s'] if c['completion_s'] is not None else '-'} | "
             f"{c['n_episodes']} | {ps}%, {pt} s | {r['machine']} |")
@@ -153,26 +155,30 @@ def main():
     ap.add_argument("--eval-seed", type=int, default=1000)
     ap.add_argument("--eval", choices=["both", "clean", "noise"], default="both",
                     help="which depth to evaluate on; the other is kept from an earlier run of the same checkpoint")
+    ap.add_argument("--d435-demos", action="store_true",
+                    help="record the demonstrations with the D435 noise model on (runs/.../<task>_d435)")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_arx5_desk"))
     a = ap.parse_args()
     base = Path(a.out)
     results_file = base / "results.jsonl"
     for task in a.tasks:
-        out = base / task
+        variant = task + ("_d435" if a.d435_demos else "")
+        out = base / variant
         out.mkdir(parents=True, exist_ok=True)
         if "record" in a.stages:
             record(task, out, a)
         if "pointclouds" in a.stages:
             pointclouds(task, out, a)
         if "train" in a.stages:
-            row = {"task": task, "steps": a.steps, "batch_size": a.batch_size, **demo_info(out), **train(task, out, a),
+            row = {"task": task, "d435_demos": a.d435_demos, "steps": a.steps, "batch_size": a.batch_size, **demo_info(out), **train(task, out, a),
                    "machine": f"{os.cpu_count()} CPU cores, no GPU"}
             (out / "train_row.json").write_text(json.dumps(row))
         if "eval" in a.stages:
             row = json.loads((out / "train_row.json").read_text())
             rows = [json.loads(x) for x in results_file.read_text().splitlines() if x.strip()] \
                 if results_file.exists() else []
-            previous = [r for r in rows if r["task"] == task and r["steps"] == row["steps"]
+            previous = [r for r in rows if r["task"] == task and r.get("d435_demos", False) == a.d435_demos
+                        and r["steps"] == row["steps"]
                         and r["batch_size"] == row["batch_size"] and r["train_s"] == row["train_s"]]
             if previous:  # the same checkpoint: keep the evaluation not repeated now
                 row = {**previous[-1], **row, "note": previous[-1].get("note", "")}
@@ -185,8 +191,8 @@ def main():
             with open(results_file, "a") as f:
                 f.write(json.dumps(row) + "\n")
             rows.append(row)
-            latest = {r["task"]: r for r in rows}
-            write_doc([latest[t] for t in DEMOS if t in latest])
+            latest = {(r["task"], r.get("d435_demos", False)): r for r in rows}
+            write_doc([latest[k] for t in DEMOS for k in ((t, False), (t, True)) if k in latest])
 
 
 if __name__ == "__main__":

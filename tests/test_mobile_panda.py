@@ -352,11 +352,19 @@ def test_real_robot_against_fake_slamware_server():
     from tamma_lerobot.robots.mobile_panda.slamware import SlamwareClient
 
     mod, calls = fake_panda_py()
-    with FakeSlamware(pose=(0.0, 0.0, 0.0), linear_speed_mps=5.0, angular_speed_radps=10.0) as fake:
+    grid = np.zeros((40, 60), np.uint8)
+    grid[10:20, 30:45] = 100  # a table
+    pois = [{"id": "1", "pose": {"x": 0.9, "y": -0.2, "yaw": 0.0}, "metadata": {"display_name": "table_a", "z": 0.72}}]
+    with FakeSlamware(pose=(0.0, 0.0, 0.0), linear_speed_mps=5.0, angular_speed_radps=10.0, grid=grid,
+                      map_origin_m=(-1.0, -1.0), pois=pois) as fake:
         client = SlamwareClient("127.0.0.1", fake.port, timeout_s=1.0, retries=1, backoff_s=0.01)
         be = RealMobileBackend("172.16.0.2", "127.0.0.1", fake.port, 1.0, panda_py_module=mod, slamware_client=client)
         robot = make_robot(be, base_action="goal", fence=[-2.0, -2.0, 2.0, 2.0])
         robot.connect()
+        assert be.pois() == [{"name": "table_a", "x": 0.9, "y": -0.2, "z": 0.72}]
+        occ = be.base_map()
+        assert occ.occupied.sum() == 150 and occ.origin_xy == (-1.0, -1.0)
+        assert occ.occupied[occ.world_to_cell((0.5 + 0.025, -0.5 + 0.025))[0], occ.world_to_cell((0.525, -0.475))[1]]
         act = {f"{j}.pos": q for j, q in zip(ARM_JOINTS, READY_Q, strict=True)}
         act.update({"gripper.pos": 0.08, "base_goal_x.pos": 0.5, "base_goal_y.pos": 0.2, "base_goal_yaw.pos": 0.0})
         robot.send_action(act)

@@ -10,6 +10,8 @@ episode, when devices of ours are connected (see ``tamma_lerobot.rig``):
 - ``meta/tamma_episodes.jsonl`` gets one line per saved episode of a simulated rig: scene seed,
   task, success from the simulator state, simulated time.
 - the simulated scene moves to its next seed (a discarded episode restarts the same seed).
+- ``meta/tamma_scan_views.jsonl`` gets one line per frame that a scanning teleoperator
+  (``tamma_scanner``) marked as a view: episode and frame index, subscene, view number.
 - ``lerobot-record --resume=true`` on such a dataset continues with the scene after the last saved
   one, so an interrupted recording resumes without repeating scenes.
 
@@ -31,6 +33,7 @@ logger = logging.getLogger(__name__)
 
 CAMERAS_FILE = "meta/cameras.json"
 EPISODES_FILE = "meta/tamma_episodes.jsonl"
+SCAN_VIEWS_FILE = "meta/tamma_scan_views.jsonl"
 
 
 def write_camera_info(root: Path) -> Path | None:
@@ -91,14 +94,33 @@ def install() -> bool:
     original_clear = LeRobotDataset.clear_episode_buffer
     original_resume = LeRobotDataset.resume.__func__
 
+    original_add = LeRobotDataset.add_frame
+
+    @functools.wraps(original_add)
+    def add_frame(self, frame, *args, **kwargs):
+        out = original_add(self, frame, *args, **kwargs)
+        index = self.__dict__.get("_tamma_frames", 0)
+        self.__dict__["_tamma_frames"] = index + 1
+        for rig, key, view in rigs.items("scan_pending_view"):
+            if view is not None:  # the observation of this frame is a view the scanner asked for
+                self.__dict__.setdefault("_tamma_views", []).append({**view, "frame_index": index, "rig": rig})
+                rigs.publish(rig, key, None)
+        return out
+
     @functools.wraps(original_save)
     def save_episode(self, *args, **kwargs):
         episode_index = getattr(self.meta, "total_episodes", None)
         out = original_save(self, *args, **kwargs)
+        views = self.__dict__.pop("_tamma_views", [])
+        self.__dict__["_tamma_frames"] = 0
         try:
             write_camera_info(self.root)
+            if views:
+                with open(Path(self.root) / SCAN_VIEWS_FILE, "a") as f:
+                    for v in views:
+                        f.write(json.dumps({"episode_index": episode_index, **v}) + "\n")
+            rigs.episode_boundary("saved")  # a sim backend logs the finished scene, then moves on
             if rigs.get_any("sim") is not None:
-                rigs.episode_boundary("saved")
                 _log_sim_episodes(self.root, episode_index)
         except Exception:  # noqa: BLE001 - the episode itself is saved; never lose it over a sidecar
             logger.exception("tamma record hooks failed after saving episode %s", episode_index)
@@ -107,8 +129,9 @@ def install() -> bool:
     @functools.wraps(original_clear)
     def clear_episode_buffer(self, *args, **kwargs):
         out = original_clear(self, *args, **kwargs)
-        if rigs.get_any("sim") is not None:
-            rigs.episode_boundary("discarded")
+        self.__dict__.pop("_tamma_views", None)
+        self.__dict__["_tamma_frames"] = 0
+        rigs.episode_boundary("discarded")
         return out
 
     @functools.wraps(original_resume)
@@ -123,6 +146,7 @@ def install() -> bool:
 
     save_episode._tamma_hook = True
     LeRobotDataset.save_episode = save_episode
+    LeRobotDataset.add_frame = add_frame
     LeRobotDataset.clear_episode_buffer = clear_episode_buffer
     LeRobotDataset.resume = classmethod(resume)
     return True

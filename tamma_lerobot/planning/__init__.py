@@ -1,1 +1,3 @@
-"""Motion planning pieces: pinocchio inverse kinematics (``ik``)."""
+"""Motion planning: pinocchio inverse kinematics (``ik``), base navigation on an occupancy grid
+(``navigation``), collision-free Panda arm planning (``arm``) and grasp/place primitives per object
+category (``grasps``)."""

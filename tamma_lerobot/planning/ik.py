@@ -11,13 +11,19 @@ from __future__ import annotations
 import functools
 import os
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 
 class IKError(RuntimeError):
-    pass
+    """No solution. ``rejected`` holds the converged configurations an ``accept`` filter turned down
+    (empty when no seed converged, i.e. the pose is likely out of reach)."""
+
+    def __init__(self, message: str, rejected: list[np.ndarray] | None = None):
+        super().__init__(message)
+        self.rejected = list(rejected or [])
 
 
 @dataclass
@@ -73,23 +79,38 @@ class PinocchioIK:
             q = np.clip(q + dq, self.low, self.high)
         return IKResult(q, pe, re, self.max_iter)
 
-    def solve(self, T_target: np.ndarray, q_init: np.ndarray | None = None) -> IKResult:
+    def converged(self, r: IKResult) -> bool:
+        return r.position_error_m < self.pos_tol and r.rotation_error_rad < self.rot_tol
+
+    def solve(self, T_target: np.ndarray, q_init: np.ndarray | None = None, *,
+              accept: Callable[[np.ndarray], bool] | None = None, restarts: int | None = None,
+              use_home: bool = True) -> IKResult:
+        """First converged solution over the seeds (``q_init``, home unless ``use_home`` is False, then
+        ``restarts`` random ones) that ``accept`` (e.g. "not in collision") takes."""
         pin = self.pin
         T = np.asarray(T_target, float)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise IKError(f"IK target must be a finite 4x4 pose, got shape {T.shape}")
         target = pin.SE3(T[:3, :3], T[:3, 3])
         rng = np.random.default_rng(self._rng_seed)
-        seeds = [s for s in (q_init, self.home) if s is not None]
-        seeds += [rng.uniform(self.low, self.high) for _ in range(self.restarts)]
-        best = None
+        seeds = [s for s in (q_init, self.home if use_home else None) if s is not None]
+        seeds += [rng.uniform(self.low, self.high) for _ in range(self.restarts if restarts is None else restarts)]
+        best, rejected = None, []
         for q0 in seeds:
             r = self._solve_from(target, q0)
-            if r.position_error_m < self.pos_tol and r.rotation_error_rad < self.rot_tol:
-                return r
+            if self.converged(r):
+                if accept is None or accept(r.q):
+                    return r
+                rejected.append(r.q)
+                continue
             if best is None or r.position_error_m + 0.1 * r.rotation_error_rad < (
                     best.position_error_m + 0.1 * best.rotation_error_rad):
                 best = r
+        if rejected:
+            raise IKError(f"IK reached tcp at {np.round(T[:3, 3], 3).tolist()} from {len(rejected)} seed(s) but "
+                          "every solution was rejected by the accept filter", rejected)
+        if best is None:
+            raise IKError("IK was given no seeds (q_init=None, use_home=False, restarts=0)")
         raise IKError(
             f"no IK solution for tcp at {np.round(T[:3, 3], 3).tolist()} within {self.pos_tol * 1e3:.1f} mm / "
             f"{np.degrees(self.rot_tol):.2f} deg (best {best.position_error_m * 1e3:.1f} mm, "

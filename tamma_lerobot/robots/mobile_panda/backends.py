@@ -166,18 +166,18 @@ class SimMobileBackend(MobileBackend):
             self._goal_status = "failed"
             raise NavigationGoalFailed(f"navigation goal ({x:.2f}, {y:.2f}) refused: {err}") from err
         self._goal = goal
-        self._follower = WaypointFollower(simplify_path(self.base_map(), path), final_yaw=goal[2])
+        self._follower = WaypointFollower(simplify_path(path, self.base_map()), self.base_map(), goal_yaw=goal[2])
         self._goal_status = "moving"
 
     def advance(self) -> None:
         s = self._s()
         if self._follower is not None and self._goal_status == "moving":
-            cmd = self._follower.command(s.base_pose(), self.base_map())
+            cmd = self._follower.step(s.base_pose())  # raises PathBlocked before driving into something
             if cmd.done:
                 s.set_base_velocity(0.0, 0.0)
                 self._goal_status = "reached"
             else:
-                s.set_base_velocity(cmd.v, cmd.w)
+                s.set_base_velocity(cmd.v_mps, cmd.w_rps)
         s.step()
 
     def T_map_cam(self, state: MobileState) -> np.ndarray:
@@ -312,6 +312,25 @@ class RealMobileBackend(MobileBackend):
 
     def T_map_cam(self, state: MobileState) -> np.ndarray:
         return self._kin.T_map_cam(state.base_pose, state.q)
+
+    def base_map(self):
+        """The base's own laser map (Slamware explore map: cells > 0 occupied) as an OccupancyGrid."""
+        from tamma_lerobot.planning.navigation import OccupancyGrid
+
+        m = self._client.get_map()
+        return OccupancyGrid(m.as_int8() > 0, (m.origin_x_m, m.origin_y_m), m.resolution_m)
+
+    def pois(self) -> list[dict]:
+        """The agent's points of interest as scan targets ``{name, x, y, z}``; ``z`` (top height)
+        from the POI's metadata when present, else 0.75 m."""
+        out = []
+        for p in self._client.pois():
+            pose, meta = p.get("pose") or {}, p.get("metadata") or {}
+            if "x" not in pose or "y" not in pose:
+                continue
+            out.append({"name": str(meta.get("display_name") or p.get("id")), "x": float(pose["x"]),
+                        "y": float(pose["y"]), "z": float(meta.get("z", 0.75))})
+        return out
 
     def safe_stop(self) -> None:
         errors = []

@@ -1,0 +1,211 @@
+"""Where to look from when scanning a subscene: base stations around a table and wrist-camera views
+aimed at it, solved to collision-free arm configurations.
+
+A subscene is known only roughly, as a point of interest (``ScanTarget``: a point on the map and the
+approximate height of its top surface, what a user marks on the base's map app). Stations are
+found on the base's occupancy grid: along rays from the target, the first pose whose footprint is
+free, plus a margin, facing the target. From each station the camera looks at the target from a
+few heights and lateral offsets; each view is a camera pose solved by IK with the table modelled
+as a box from the floor to its top (its extent read off the grid), so the arm never reaches into it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from tamma_lerobot.robots.mobile_panda import geometry
+from tamma_lerobot.robots.mobile_panda.assets import READY_Q
+
+
+class ScanPlanningError(RuntimeError):
+    pass
+
+
+@dataclass(frozen=True)
+class ScanTarget:
+    name: str
+    x: float
+    y: float
+    z: float = 0.75  # approximate height of the top surface (m)
+    kind: str = "table"
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ScanTarget:
+        missing = [k for k in ("name", "x", "y") if k not in d]
+        if missing:
+            raise ValueError(f"scan target {d} lacks {missing}: give name, x, y (m, map frame) and optionally z "
+                             "(top height, m)")
+        return cls(str(d["name"]), float(d["x"]), float(d["y"]), float(d.get("z", 0.75)), str(d.get("kind", "table")))
+
+
+@dataclass
+class ScanView:
+    target: str
+    station: int
+    base_pose: tuple[float, float, float]
+    q: np.ndarray
+    T_map_cam: np.ndarray
+
+
+def look_at(cam_pos, aim) -> np.ndarray:
+    """Camera pose (OpenCV axes: z forward, x right, y down) at ``cam_pos`` looking at ``aim``."""
+    cam_pos, aim = np.asarray(cam_pos, float), np.asarray(aim, float)
+    z = aim - cam_pos
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    if np.linalg.norm(x) < 1e-6:  # looking straight down: any right vector
+        x = np.array([0.0, -1.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = cam_pos
+    return T
+
+
+def _T_hand_tcp() -> np.ndarray:
+    from tamma_lerobot.robots.mobile_panda.kinematics import PandaKinematics
+
+    k = PandaKinematics()
+    q = np.asarray(READY_Q)
+    return np.linalg.inv(k.T_arm(q, "panda_hand")) @ k.T_arm(q, "panda_hand_tcp")
+
+
+def cam_to_tcp_target(T_map_cam: np.ndarray, base_pose, T_hand_cam: np.ndarray = geometry.T_HAND_CAM,
+                      T_hand_tcp: np.ndarray | None = None) -> np.ndarray:
+    """The TCP pose in the arm frame that puts the wrist camera at ``T_map_cam``."""
+    T_hand_tcp = _T_hand_tcp() if T_hand_tcp is None else T_hand_tcp
+    T_arm_cam = np.linalg.inv(geometry.T_map_arm(base_pose)) @ T_map_cam
+    return T_arm_cam @ np.linalg.inv(T_hand_cam) @ T_hand_tcp
+
+
+def find_stations(grid, target: ScanTarget, n_stations: int = 5, n_rays: int = 48, margin_m: float = 0.12,
+                  max_radius_m: float = 2.0) -> list[tuple[float, float, float]]:
+    """Up to ``n_stations`` base poses around ``target``, spread in angle, each the first free
+    footprint along its ray (plus ``margin_m``), facing the target."""
+    from tamma_lerobot.planning.navigation import footprint_hit
+
+    candidates = []
+    for k in range(n_rays):
+        th = 2 * math.pi * k / n_rays
+        d = np.array([math.cos(th), math.sin(th)])
+        for r in np.arange(0.3, max_radius_m, 0.05):
+            p = np.array([target.x, target.y]) + r * d
+            if not grid.in_bounds(grid.world_to_cell(p)):
+                break
+            if footprint_hit(grid, p[None], geometry.BASE_RADIUS_M) is None:
+                q = np.array([target.x, target.y]) + (r + margin_m) * d
+                if footprint_hit(grid, q[None], geometry.BASE_RADIUS_M) is None:
+                    candidates.append((float(q[0]), float(q[1]), float(math.atan2(-d[1], -d[0])), r + margin_m, th))
+                break
+    if not candidates:
+        raise ScanPlanningError(f"no free base pose around {target.name!r} at ({target.x:.2f}, {target.y:.2f}) within "
+                                f"{max_radius_m} m: is the target on the map and not walled in?")
+    # spread: greedily pick the candidate farthest in angle from those chosen, the closest one first
+    candidates.sort(key=lambda c: c[3])
+    chosen = [candidates[0]]
+    while len(chosen) < min(n_stations, len(candidates)):
+        def gap(c):
+            return min(abs((c[4] - o[4] + math.pi) % (2 * math.pi) - math.pi) for o in chosen)
+        best = max(candidates, key=gap)
+        if gap(best) < math.radians(20):
+            break
+        chosen.append(best)
+    chosen.sort(key=lambda c: c[4])
+    return [(c[0], c[1], c[2]) for c in chosen]
+
+
+def table_box(grid, target: ScanTarget, max_extent_m: float = 1.5):
+    """The occupied cells connected to the target on the grid, as a map-frame box (centre, size)
+    from the floor to the target's top height; None when nothing is occupied there."""
+    from scipy import ndimage
+
+    occ = grid.occupied
+    labels, _ = ndimage.label(occ)
+    c = grid.world_to_cell((target.x, target.y))
+    iy, ix = int(c[0]), int(c[1])
+    if not (0 <= iy < occ.shape[0] and 0 <= ix < occ.shape[1]):
+        return None
+    lab = labels[iy, ix]
+    if lab == 0:
+        # the target point itself may fall between legs: take the nearest component within 0.5 m
+        ys, xs = np.nonzero(labels)
+        if len(ys) == 0:
+            return None
+        d = np.hypot(ys - iy, xs - ix) * grid.resolution
+        if d.min() > 0.5:
+            return None
+        lab = labels[ys[d.argmin()], xs[d.argmin()]]
+    ys, xs = np.nonzero(labels == lab)
+    pts = np.array([grid.cell_to_world((y, x)) for y, x in ((ys.min(), xs.min()), (ys.max(), xs.max()))])
+    lo, hi = pts.min(0) - grid.resolution / 2, pts.max(0) + grid.resolution / 2
+    size = np.minimum(hi - lo, max_extent_m)
+    centre = (lo + hi) / 2
+    return np.array([centre[0], centre[1], target.z / 2]), np.array([size[0], size[1], target.z])
+
+
+def set_station_scene(planner, grid, target: ScanTarget | None, base_pose) -> None:
+    """The planner's scene at a station: the target's table as a box (arm frame), nothing else known."""
+    planner.clear()
+    box = table_box(grid, target) if target is not None else None
+    if box is not None:
+        T_box = np.eye(4)
+        T_box[:3, 3] = box[0]
+        planner.add_box("table", box[1], np.linalg.inv(geometry.T_map_arm(base_pose)) @ T_box)
+
+
+def plan_views(planner, grid, target: ScanTarget, n_views: int = 20, n_stations: int = 5,
+               heights_m=(0.30, 0.50), lateral_m=(-0.12, 0.12), forward_m: float = 0.38) -> list[ScanView]:
+    """About ``n_views`` views of ``target``: ``n_stations`` stations x (heights x lateral offsets),
+    each solved by collision-free IK; views the arm cannot reach are dropped."""
+    stations = find_stations(grid, target, n_stations)
+    per = max(1, math.ceil(n_views / len(stations)))
+    offsets = [(h, lat) for h in heights_m for lat in lateral_m][:per]
+    T_hand_tcp = _T_hand_tcp()
+    aim = np.array([target.x, target.y, target.z])
+    views: list[ScanView] = []
+    for si, base in enumerate(stations):
+        set_station_scene(planner, grid, target, base)
+        T_map_arm = geometry.T_map_arm(base)
+        c, s = math.cos(base[2]), math.sin(base[2])
+        for h, lat in offsets:
+            mount = T_map_arm[:3, 3]
+            cam = mount + forward_m * np.array([c, s, 0.0]) + lat * np.array([-s, c, 0.0])
+            cam[2] = target.z + h
+            T_map_cam = look_at(cam, aim)
+            try:
+                q = planner.ik(cam_to_tcp_target(T_map_cam, base, T_hand_tcp=T_hand_tcp), q_seed=np.asarray(READY_Q))
+            except Exception:  # noqa: BLE001 - unreachable or only in collision: skip this view
+                continue
+            views.append(ScanView(target.name, si, base, q, T_map_cam))
+    if not views:
+        raise ScanPlanningError(f"no reachable view of {target.name!r}: the arm cannot look at "
+                                f"({target.x:.2f}, {target.y:.2f}, {target.z:.2f}) from any station; check the target's z")
+    return views[:n_views] if len(views) > n_views else views
+
+
+def plan_room_views(planner, grid, base_pose, n_views: int = 3, height_m: float = 1.25,
+                    pitch_deg: float = 25.0) -> list[ScanView]:
+    """Overview views from ``base_pose``: the camera high, pitched down, turned left, ahead, right."""
+    planner.clear()
+    mount = geometry.T_map_arm(base_pose)[:3, 3]
+    yaws = np.linspace(-0.6, 0.6, n_views) if n_views > 1 else [0.0]
+    T_hand_tcp = _T_hand_tcp()
+    views = []
+    for i, dy in enumerate(yaws):
+        yaw = base_pose[2] + dy
+        cam = mount + np.array([0.25 * math.cos(yaw), 0.25 * math.sin(yaw), 0.0])
+        cam[2] = height_m
+        aim = cam + np.array([math.cos(yaw), math.sin(yaw), -math.tan(math.radians(pitch_deg))])
+        T_map_cam = look_at(cam, aim)
+        try:
+            q = planner.ik(cam_to_tcp_target(T_map_cam, base_pose, T_hand_tcp=T_hand_tcp), q_seed=np.asarray(READY_Q))
+        except Exception:  # noqa: BLE001
+            continue
+        views.append(ScanView("room", i, tuple(base_pose), q, T_map_cam))
+    if not views:
+        raise ScanPlanningError("no reachable room overview view: lower height_m")
+    return views

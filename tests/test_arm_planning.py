@@ -1,0 +1,310 @@
+"""Panda arm planning (pinocchio + coal + ruckig) against geometric truth: IK by FK round trips,
+collisions by constructed configurations, paths by dense re-checking, trajectories by sampling."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tamma_lerobot.planning import grasps as G
+from tamma_lerobot.planning.arm import (
+    ACCELERATION_LIMITS,
+    JointPath,
+    PandaPlanner,
+    PlanningFailed,
+    UnreachablePose,
+    arm_from_map,
+)
+from tamma_lerobot.robots.mobile_panda import assets, geometry
+
+READY = np.array(assets.READY_Q)
+DOWN = np.diag([1.0, -1.0, -1.0])  # TCP pointing down, as at READY_Q
+TABLE_Z = -0.35  # table top, 0.35 m below the arm mount
+FOLDED = np.array([0.0, -0.3, 0.0, -3.0, 0.0, 0.3, 0.785])  # elbow shut: the hand hits link 2
+
+
+def pose(x, y, z, R=DOWN):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, [x, y, z]
+    return T
+
+
+def rot_err_deg(A, B):
+    return math.degrees(math.acos(np.clip((np.trace(A[:3, :3].T @ B[:3, :3]) - 1) / 2, -1, 1)))
+
+
+@pytest.fixture(scope="module")
+def shared_planner():
+    return PandaPlanner()
+
+
+@pytest.fixture
+def planner(shared_planner):
+    p = shared_planner
+    p.detach()
+    p.clear()
+    p.finger_width_m = geometry.GRIPPER_MAX_WIDTH_M
+    yield p
+    p.detach()
+    p.clear()
+
+
+def test_ik_round_trip_on_reachable_poses(planner):
+    rng = np.random.default_rng(3)
+    n = 0
+    while n < 8:
+        q = rng.uniform(planner.low, planner.high)
+        if planner.in_collision(q):
+            continue
+        T = planner.fk(q)
+        q2 = planner.ik(T, q_seed=READY)
+        T2 = planner.fk(q2)
+        assert np.linalg.norm(T2[:3, 3] - T[:3, 3]) < 1e-3
+        assert rot_err_deg(T2, T) < 0.5
+        assert planner.within_limits(q2) and not planner.in_collision(q2)
+        n += 1
+
+
+def test_ik_far_pose_is_unreachable(planner):
+    with pytest.raises(UnreachablePose, match="out of reach") as e:
+        planner.ik(pose(2.0, 0.0, 0.3))
+    assert e.value.reason == "out_of_reach"
+
+
+def test_ik_pose_inside_obstacle_is_only_in_collision(planner):
+    planner.add_box("block", (0.3, 0.3, 0.3), pose(0.5, 0.0, 0.0, np.eye(3)))
+    with pytest.raises(UnreachablePose, match="only in collision") as e:
+        planner.ik(pose(0.5, 0.0, 0.05), restarts=3)
+    assert e.value.reason == "in_collision"
+    assert any("block" in p for p in e.value.pairs)
+    assert planner.ik(pose(0.5, 0.0, 0.05), collision_free=False, restarts=3) is not None
+
+
+def test_collision_truth(planner):
+    assert not planner.in_collision(READY)
+    assert planner.min_distance(READY) > 0
+    # self-collision of a folded arm, found as a robot-robot pair
+    pairs = planner.collision_pairs(FOLDED)
+    assert pairs and all(a.startswith("panda_") and b.startswith("panda_") for a, b in pairs)
+    assert planner.min_distance(FOLDED) <= 0
+    # a box around the hand
+    T_tcp = planner.fk(READY)
+    planner.add_box("crate", (0.12, 0.25, 0.1), pose(*T_tcp[:3, 3], np.eye(3)))
+    assert planner.in_collision(READY)
+    assert ("panda_hand", "crate") in planner.collision_pairs(READY)
+    planner.remove("crate")
+    assert not planner.in_collision(READY)
+    # the base is always there (clear() keeps it): reaching down behind the arm hits it
+    planner.clear()
+    behind = np.array([2.8, 1.5, 0.0, -1.5, 0.0, 1.5707, 0.785398])
+    assert ("panda_hand", "base") in planner.collision_pairs(behind)
+    with pytest.raises(ValueError, match="always"):
+        planner.remove("base")
+
+
+def test_convex_hull_agrees_with_the_primitive(planner):
+    """The convex-hull path (objects from vertices) against coal's analytic box, on configurations
+    around a box in front of the arm; and a sphere's distance against the analytic one."""
+    size, T_box = (0.2, 0.3, 0.25), pose(0.35, 0.05, 0.35, np.eye(3))
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.array(size) / 2
+    rng = np.random.default_rng(5)
+    qs = [READY + rng.normal(0, 0.6, 7) for _ in range(40)]
+    qs = [np.clip(q, planner.low, planner.high) for q in qs]
+    def hits():
+        return [any("obj" in p for p in planner.collision_pairs(q)) for q in qs]
+
+    planner.add_box("obj", size, T_box)
+    ref = hits()
+    planner.add_convex("obj", corners, T_box)
+    assert hits() == ref
+    assert 5 < sum(ref) < 35  # both outcomes were exercised
+    planner.clear()
+    # a sphere 10 cm straight below the closed fingertips (TCP +z at READY_Q points down)
+    planner.finger_width_m = 0.0
+    T_tcp = planner.fk(READY)
+    tips = T_tcp[:3, 3] + T_tcp[:3, 2] * G.FINGERTIP_PAST_TCP_M
+    planner.add_sphere("ball", 0.02, pose(*(tips + T_tcp[:3, 2] * 0.12), np.eye(3)))
+    d, pair = planner.min_distance(READY, with_pair=True)
+    assert "ball" in pair and abs(d - 0.1) < 1e-3
+
+
+def test_map_frame_helper():
+    T_map_arm = geometry.T_map_arm((1.0, -2.0, 0.7))
+    T_arm_obj = pose(0.5, 0.1, -0.3, np.eye(3))
+    np.testing.assert_allclose(arm_from_map(T_map_arm @ T_arm_obj, T_map_arm), T_arm_obj, atol=1e-12)
+
+
+@pytest.fixture
+def wall_problem(planner):
+    planner.add_box("table", (0.6, 1.2, 0.05), pose(0.65, 0.0, TABLE_Z - 0.025, np.eye(3)))
+    qa = planner.ik(pose(0.5, -0.3, 0.0))
+    qb = planner.ik(pose(0.5, 0.3, 0.0))
+    planner.add_box("wall", (0.3, 0.05, 0.6), pose(0.5, 0.0, 0.0, np.eye(3)))
+    return planner, qa, qb
+
+
+def test_plan_around_box_and_dense_trajectory_check(wall_problem):
+    planner, qa, qb = wall_problem
+    straight = JointPath(np.array([qa, qb])).interpolate(0.02)
+    assert any(planner.in_collision(q) for q in straight)  # the direct move goes through the wall
+    path = planner.plan(qa, qb, timeout_s=20.0)
+    np.testing.assert_allclose(path.waypoints[0], qa)
+    np.testing.assert_allclose(path.waypoints[-1], qb)
+    assert path.length() <= path.raw_length() + 1e-9
+    assert all(not planner.in_collision(q) for q in path.interpolate(0.02))
+    traj = planner.time_parameterize(path)
+    assert planner.check_trajectory(traj, dt=0.005) is None
+    np.testing.assert_allclose(traj.sample(0.0)[0], qa, atol=1e-9)
+    np.testing.assert_allclose(traj.sample(traj.duration)[0], qb, atol=1e-9)
+    # plan_to_pose ends at the pose
+    to_pose = planner.plan_to_pose(qa, planner.fk(qb), timeout_s=20.0)
+    np.testing.assert_allclose(planner.fk(to_pose.waypoints[-1])[:3, 3], planner.fk(qb)[:3, 3], atol=1e-3)
+    # the same seed gives the same path
+    np.testing.assert_allclose(planner.plan(qa, qb, timeout_s=20.0).waypoints, path.waypoints)
+
+    # limits, by sampling
+    t, q, qd, qdd = traj.sample_uniform(0.002)
+    assert np.all(np.abs(qd) <= planner.velocity_limits * planner.velocity_scaling + 1e-6)
+    assert np.all(np.abs(qdd) <= ACCELERATION_LIMITS * planner.acceleration_scaling + 1e-6)
+    p = np.array([planner.fk(x)[:3, 3] for x in q])
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(t)
+    assert speed.max() <= geometry.ARM_MAX_CART_MPS + 1e-3
+    assert speed.max() > 0.5 * geometry.ARM_MAX_CART_MPS  # the cap is what limits this move
+
+
+def test_cartesian_line_and_blended_trajectory(planner):
+    q0 = planner.ik(pose(0.45, 0.1, 0.1))
+    T0 = planner.fk(q0)
+    T1 = T0.copy()
+    T1[2, 3] -= 0.15
+    path = planner.plan_cartesian(q0, T1, step_m=0.005)
+    assert len(path) == 31
+    traj = planner.time_parameterize(path)
+    t, q, _, _ = traj.sample_uniform(0.002)
+    p = np.array([planner.fk(x)[:3, 3] for x in q])
+    assert np.max(np.linalg.norm(p[:, :2] - T0[:2, 3], axis=1)) < 2e-3  # stays on the line
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(t)
+    assert speed.max() <= geometry.ARM_MAX_CART_MPS + 1e-3
+    stop_go = planner.time_parameterize(path, blend=False)
+    assert traj.duration < 0.6 * stop_go.duration  # passing through waypoints instead of stopping
+    # a line through an obstacle fails with its name
+    planner.add_box("shelf", (0.2, 0.2, 0.02), pose(0.45, 0.1, 0.0, np.eye(3)))
+    with pytest.raises(PlanningFailed, match="shelf"):
+        planner.plan_cartesian(q0, T1)
+
+
+def test_start_and_goal_in_collision_are_named(planner):
+    T_tcp = planner.fk(READY)
+    planner.add_box("crate", (0.12, 0.25, 0.1), pose(*T_tcp[:3, 3], np.eye(3)))
+    goal = planner.ik(pose(0.4, 0.3, 0.2))
+    with pytest.raises(PlanningFailed, match=r"start configuration in collision: .*panda_hand <-> crate"):
+        planner.plan(READY, goal)
+    with pytest.raises(PlanningFailed, match="goal configuration in collision"):
+        planner.plan(goal, READY)
+    planner.remove("crate")
+    with pytest.raises(PlanningFailed, match="start configuration in collision: .*panda_link2"):
+        planner.plan(FOLDED, goal)
+
+
+def test_planning_timeout_is_reported(wall_problem):
+    planner, qa, qb = wall_problem
+    with pytest.raises(PlanningFailed, match=r"RRT-Connect found no path in 0.00 s"):
+        planner.plan(qa, qb, timeout_s=1e-4)
+
+
+def test_attached_object_is_checked(planner):
+    planner.add_box("table", (0.6, 1.2, 0.05), pose(0.65, 0.0, TABLE_Z - 0.025, np.eye(3)))
+    q_low = planner.ik(pose(0.5, 0.0, TABLE_Z + 0.12))  # TCP 12 cm above the table
+    assert not planner.in_collision(q_low)
+    # a 0.2 m bottle held 5 cm above its middle: it reaches 3 cm into the table; it touches the hand
+    T_tcp_obj = np.eye(4)
+    T_tcp_obj[2, 3] = 0.05  # TCP z points down
+    planner.attach("bottle", T_tcp_obj, G.object_shape("bottle", (0.06, 0.06, 0.2))[0])
+    assert planner.attached == "bottle"
+    assert planner.collision_pairs(q_low) == [("table", "bottle")] or planner.collision_pairs(q_low) == [
+        ("bottle", "table")]
+    assert not planner.in_collision(READY)  # held clear of everything, touching only the fingers
+    # allowed contact (lifting it off the table it stands on)
+    planner.detach()
+    planner.attach("bottle", T_tcp_obj, G.object_shape("bottle", (0.06, 0.06, 0.2))[0], allow=["table"])
+    assert not planner.in_collision(q_low)
+    # released where the hand is, it becomes a scene object
+    planner.detach(q=q_low)
+    assert planner.attached is None and "bottle" in planner.objects()
+    assert ("panda_hand", "bottle") in planner.collision_pairs(q_low)  # the open hand is around it
+    planner.remove("bottle")
+    assert not planner.in_collision(q_low)
+
+
+SIZES = {"cup": (0.07, 0.07, 0.10), "mug": (0.115, 0.08, 0.10), "bottle": (0.065, 0.065, 0.25),
+         "plate": (0.22, 0.22, 0.025), "basket": (0.30, 0.20, 0.25), "cube": (0.05, 0.05, 0.05),
+         "pot": (0.26, 0.20, 0.14), "sponge": (0.10, 0.07, 0.03), "toy": (0.08, 0.05, 0.06)}
+
+
+def test_every_category_has_a_feasible_grasp(planner):
+    planner.add_box("table", (0.6, 1.0, 0.04), pose(0.6, 0.0, TABLE_Z - 0.02, np.eye(3)))
+    T_arm_obj = pose(0.5, 0.0, TABLE_Z, np.eye(3))
+    assert set(SIZES) == set(G.CATEGORIES)
+    for cat, size in SIZES.items():
+        G.add_object(planner, "obj", cat, size, T_arm_obj)
+        cands = G.grasps(cat, size)
+        assert cands and all(0 < g.width_m <= geometry.GRIPPER_MAX_WIDTH_M for g in cands)
+        ranked = G.rank_grasps(planner, cands, T_arm_obj, object_name="obj", max_results=1)
+        assert ranked, f"no IK-feasible grasp for {cat}"
+        r = ranked[0]
+        T = planner.fk(r.q_grasp)
+        assert np.linalg.norm(T[:3, 3] - r.T_arm_tcp[:3, 3]) < 1e-3 and rot_err_deg(T, r.T_arm_tcp) < 0.5
+        planner.finger_width_m = r.grasp.width_m
+        assert not planner.in_collision(r.q_pregrasp)
+        planner.remove("obj")
+    assert len(G.grasps("cube", SIZES["cube"])) == 4  # top-down, four yaws
+
+
+def test_place_and_pour_primitives():
+    T = G.place_on_top((0.05, 0.05, 0.05), yaw=0.3)
+    np.testing.assert_allclose(T[:3, 3], [0, 0, 0.052])
+    np.testing.assert_allclose(G.place_inside((0.05, 0.05, 0.05), (0.3, 0.2, 0.15))[:3, 3], [0, 0, 0.015])
+    with pytest.raises(ValueError, match="does not fit"):
+        G.place_inside((0.3, 0.3, 0.1), (0.2, 0.2, 0.1))
+    np.testing.assert_allclose(G.place_on_table((0.5, -0.1), TABLE_Z)[:3, 3], [0.5, -0.1, TABLE_Z + 0.002])
+    g = G.grasps("bottle", SIZES["bottle"])[0]
+    place = G.place_tcp_poses(G.place_on_table((0.5, 0.0), TABLE_Z), g)
+    assert place["preplace"][2, 3] > place["place"][2, 3]
+
+    T_arm_cup = pose(0.55, 0.1, TABLE_Z, np.eye(3))
+    cup, held = SIZES["cup"], SIZES["bottle"]
+    seq = G.pour_poses(T_arm_cup, cup, held, g.T_obj_tcp, tilt_deg=110, steps=6)
+    assert len(seq) == 11
+    T_tcp_obj = np.linalg.inv(g.T_obj_tcp)
+    lip = np.array([held[0] / 2, 0.0, held[2], 1.0])
+    tilts = []
+    for T_arm_tcp in seq:
+        T_arm_obj = T_arm_tcp @ T_tcp_obj
+        p_lip = (np.linalg.inv(T_arm_cup) @ T_arm_obj @ lip)[:3]
+        assert np.hypot(p_lip[0], p_lip[1]) < cup[0] / 2  # the lip stays over the cup
+        assert p_lip[2] > cup[2]  # above its rim
+        tilts.append(math.degrees(math.acos(np.clip(T_arm_obj[2, 2], -1, 1))))
+    assert tilts[0] < 1e-6 and abs(max(tilts) - 110) < 1e-6 and tilts[-1] < 1e-6
+
+
+def test_pour_sequence_is_reachable(planner):
+    planner.add_box("table", (0.6, 1.0, 0.04), pose(0.6, 0.0, TABLE_Z - 0.02, np.eye(3)))
+    T_arm_cup = pose(0.55, 0.15, TABLE_Z, np.eye(3))
+    G.add_object(planner, "cup", "cup", SIZES["cup"], T_arm_cup)
+    held = (0.065, 0.065, 0.15)
+    shape, T_obj_shape = G.object_shape("bottle", held)
+    for g in G.grasps("bottle", held):
+        planner.finger_width_m = g.object_width_m
+        planner.attach("bottle", np.linalg.inv(g.T_obj_tcp) @ T_obj_shape, shape)
+        try:
+            q = READY
+            for T in G.pour_poses(T_arm_cup, SIZES["cup"], held, g.T_obj_tcp, tilt_deg=100, steps=4,
+                                  return_upright=False):
+                q = planner.ik(T, q_seed=q)
+            break
+        except UnreachablePose:
+            continue
+        finally:
+            planner.detach()
+    else:
+        pytest.fail("no bottle grasp lets the arm pour into the cup")

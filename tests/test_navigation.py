@@ -1,0 +1,329 @@
+"""Navigation: occupancy binning, inflation/clearance, A* optimality, shortcutting, the waypoint follower in a
+unicycle simulation, and base goal choice for the Panda. No simulator: grids are built by hand or from
+synthetic point clouds, and every reference (Dijkstra graph, clearance, reach) is computed here independently.
+"""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from tamma_lerobot.planning.navigation import (
+    GoalInCollision,
+    NavigationError,
+    NoPathError,
+    NoReachableGoal,
+    OccupancyGrid,
+    PathBlocked,
+    StartInCollision,
+    WaypointFollower,
+    choose_base_goal,
+    occupancy_from_points,
+    plan_path,
+    simplify_path,
+)
+from tamma_lerobot.robots.mobile_panda.geometry import (
+    BASE_MAX_ANG_RPS,
+    BASE_MAX_LIN_MPS,
+    BASE_RADIUS_M,
+    T_map_arm,
+)
+
+R = BASE_RADIUS_M
+
+
+def _grid(nx, ny, res=0.05, boxes=()):
+    """Grid of nx x ny cells at the map origin; ``boxes`` are (x0, y0, x1, y1) in metres, occupied where the
+    cell centre lies inside."""
+    g = OccupancyGrid(np.zeros((ny, nx), bool), (0.0, 0.0), res)
+    cells = np.stack(np.meshgrid(np.arange(ny), np.arange(nx), indexing="ij"), -1)
+    cx, cy = g.cell_to_world(cells).transpose(2, 0, 1)
+    for x0, y0, x1, y1 in boxes:
+        g.occupied |= (cx >= x0) & (cx <= x1) & (cy >= y0) & (cy <= y1)
+    return g
+
+
+def _obstacle_distance(grid, xy):
+    """Reference: distance from map points to the nearest occupied centre or the map's edge."""
+    xy = np.atleast_2d(xy)
+    occ = grid.cell_to_world(np.argwhere(grid.occupied))
+    d = np.linalg.norm(xy[:, None] - occ[None], axis=-1).min(axis=1) if len(occ) else np.full(len(xy), np.inf)
+    x0, y0, x1, y1 = grid.bounds
+    edge = np.min([xy[:, 0] - x0, x1 - xy[:, 0], xy[:, 1] - y0, y1 - xy[:, 1]], axis=0) + grid.resolution / 2
+    return np.minimum(d, edge)
+
+
+def _reference_graph(grid, robot_radius, weight, scale):
+    """The search graph written the slow, obvious way from the module docstring's definition."""
+    blocked = grid.inflated(robot_radius).occupied
+    clear = grid.clearance_m()
+    ny, nx = grid.shape
+    rows, cols, wts = [], [], []
+    for iy in range(ny):
+        for ix in range(nx):
+            if blocked[iy, ix]:
+                continue
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    jy, jx = iy + dy, ix + dx
+                    if (dy, dx) == (0, 0) or not (0 <= jy < ny and 0 <= jx < nx) or blocked[jy, jx]:
+                        continue
+                    if dy and dx and (blocked[iy + dy, ix] or blocked[iy, ix + dx]):
+                        continue
+                    c = [1 + weight * math.exp(-(clear[cell] - robot_radius) / scale)
+                         for cell in ((iy, ix), (jy, jx))]
+                    rows.append(iy * nx + ix)
+                    cols.append(jy * nx + jx)
+                    wts.append(grid.resolution * math.hypot(dy, dx) * (c[0] + c[1]) / 2)
+    return csr_matrix((wts, (rows, cols)), shape=(ny * nx, ny * nx))
+
+
+def _distance_to_polyline(pts, xy):
+    a, b = xy[:-1], xy[1:]
+    ab = b - a
+    t = np.einsum("psk,sk->ps", pts[:, None] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-12)
+    t = np.clip(t, 0, 1)
+    return np.linalg.norm(a[None] + t[..., None] * ab[None] - pts[:, None], axis=-1).min(axis=1)
+
+
+def _dense_samples(xy, step_m=0.005):
+    pts = [np.linspace(a, b, max(2, int(np.linalg.norm(b - a) / step_m) + 2))
+           for a, b in itertools.pairwise(xy)]
+    return np.concatenate(pts)
+
+
+def test_inflation_and_clearance_match_brute_force():
+    rng = np.random.default_rng(0)
+    g = OccupancyGrid(rng.random((30, 40)) < 0.04, (-1.0, 2.0), 0.1)
+    centres = g.cell_to_world(np.argwhere(np.ones(g.shape, bool)))
+    ref = _obstacle_distance(g, centres).reshape(g.shape)
+    np.testing.assert_allclose(g.clearance_m(), ref, atol=1e-9)
+    for r in (0.05, 0.1, 0.25, 0.3, 0.37):
+        np.testing.assert_array_equal(g.inflated(r).occupied, ref <= r + 1e-9)
+    assert g.inflated(0.3).occupied[0].all()  # the map edge inflates like a wall
+
+
+def test_occupancy_from_box_point_cloud():
+    rng = np.random.default_rng(1)
+    floor = np.c_[rng.uniform(0, 4, (20000, 2)), rng.normal(0, 0.01, 20000)]
+    ceiling = np.c_[rng.uniform(0, 4, (5000, 2)), np.full(5000, 2.5)]
+    box = rng.uniform([1.5, 1.0, 0.0], [2.0, 1.6, 0.8], (20000, 3))  # edges on cell boundaries
+    nan = np.full((10, 3), np.nan)
+    pts = np.concatenate([floor, ceiling, box, nan])
+    g = occupancy_from_points(pts, resolution=0.05, bounds=(0.0, 0.0, 4.0, 3.0))
+    assert g.shape == (60, 80) and g.origin_xy == (0.0, 0.0)
+    expected = _grid(80, 60, boxes=[(1.5, 1.0, 2.0, 1.6)]).occupied
+    np.testing.assert_array_equal(g.occupied, expected)  # the box's cells, never floor or ceiling
+    # automatic bounds cover every point; the box lands in the same cells
+    auto = occupancy_from_points(pts)
+    cells = auto.world_to_cell(box[box[:, 2] > 0.05, :2])
+    assert auto.in_bounds(cells).all() and auto.occupied[cells[:, 0], cells[:, 1]].all()
+    assert auto.occupied.sum() == expected.sum()
+    # a lone point in the band occupies its cell unless min_points_per_cell asks for more
+    stray = np.concatenate([pts, [[3.0, 2.5, 1.0]]])
+    assert occupancy_from_points(stray, bounds=(0, 0, 4, 3)).occupied[50, 60]
+    assert not occupancy_from_points(stray, bounds=(0, 0, 4, 3), min_points_per_cell=3).occupied[50, 60]
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        occupancy_from_points(np.zeros((5, 2)))
+
+
+@pytest.mark.parametrize("seed", range(2))
+@pytest.mark.parametrize("robot_radius", [0.05, 0.1])
+@pytest.mark.parametrize("weight", [0.0, 1.5])
+def test_astar_is_optimal_against_dijkstra(seed, robot_radius, weight):
+    rng = np.random.default_rng(seed)
+    g = OccupancyGrid(rng.random((20, 26)) < rng.uniform(0.03, 0.1), (0.0, 0.0), 0.1)
+    scale = 0.3
+    graph = _reference_graph(g, robot_radius, weight, scale)
+    free = np.argwhere(~g.inflated(robot_radius).occupied)
+    nx = g.shape[1]
+    found = 0
+    for _ in range(5):
+        s, t = free[rng.choice(len(free), 2, replace=False)]
+        ref = dijkstra(graph, indices=s[0] * nx + s[1])[t[0] * nx + t[1]]
+        start, goal = g.cell_to_world(s), g.cell_to_world(t)
+        if not np.isfinite(ref):
+            with pytest.raises(NoPathError):
+                plan_path(g, start, goal, robot_radius, weight, scale)
+            continue
+        path = plan_path(g, start, goal, robot_radius, weight, scale)
+        assert path.cost == pytest.approx(ref, rel=1e-9)
+        # the path is a walk of the reference graph whose edges add up to its cost
+        idx = path.cells[:, 0] * nx + path.cells[:, 1]
+        assert (path.cells[0] == s).all() and (path.cells[-1] == t).all()
+        assert sum(graph[a, b] for a, b in itertools.pairwise(idx)) == pytest.approx(path.cost, rel=1e-9)
+        assert all(graph[a, b] > 0 for a, b in itertools.pairwise(idx))
+        found += 1
+    assert found >= 2  # the grids leave enough paths to compare
+
+
+def test_corridor_and_diagonal_lengths():
+    corridor = _grid(60, 25, boxes=[(0, 0, 3, 0.05), (0, 1.2, 3, 1.25)])  # walls on rows 0 and 24
+    for weight in (0.0, 1.0):
+        p = plan_path(corridor, (0.425, 0.625), (2.625, 0.625), clearance_weight=weight)
+        assert p.length_m == pytest.approx(2.2, abs=1e-9)
+        assert (p.cells[:, 0] == 12).all()  # the centre line
+    assert plan_path(corridor, (0.425, 0.625), (2.625, 0.625), clearance_weight=0).cost == pytest.approx(2.2)
+    # diagonal steps cost sqrt(2) cells: 10 diagonal + 10 straight cells
+    open_ = _grid(40, 40, res=0.1)
+    p = plan_path(open_, (0.55, 0.55), (2.55, 1.55), robot_radius=0.1, clearance_weight=0)
+    assert p.cost == pytest.approx(1.0 * math.sqrt(2) + 1.0) and p.length_m == pytest.approx(p.cost)
+
+
+def test_paths_stay_out_of_obstacles_also_when_simplified():
+    rng = np.random.default_rng(3)
+    corners = rng.uniform(1, 8, (14, 2))
+    boxes = [(x, y, x + rng.uniform(0.2, 0.8), y + rng.uniform(0.2, 0.8)) for x, y in corners]
+    g = _grid(200, 200, boxes=boxes)
+    inflated = g.inflated(R)
+    start, goal = (0.5, 0.5), (9.4, 9.3)
+    path = plan_path(g, start, goal)
+    assert not inflated.occupied[path.cells[:, 0], path.cells[:, 1]].any()
+    short = simplify_path(path, g)
+    assert 2 <= len(short) < len(path) and short.length_m <= path.length_m + 1e-9
+    assert (short.cells[0] == path.cells[0]).all() and (short.cells[-1] == path.cells[-1]).all()
+    samples = _dense_samples(short.xy)
+    assert not inflated.is_occupied(inflated.world_to_cell(samples)).any()
+    assert _obstacle_distance(g, samples).min() >= R - 0.005  # cell-centre model: mm between centres
+    # a bigger clearance weight pushes the path away from obstacles
+    clear = g.clearance_m()
+    near, far = (plan_path(g, start, goal, clearance_weight=w).cells for w in (0.0, 5.0))
+    assert np.median(clear[far[:, 0], far[:, 1]]) > np.median(clear[near[:, 0], near[:, 1]]) + 0.1
+
+
+def test_no_corner_cutting_between_diagonal_obstacles():
+    # two blocked cells that touch only at a corner close the diagonal between them
+    g = OccupancyGrid(np.zeros((12, 12), bool), (0.0, 0.0), 0.1)
+    g.occupied[5, 6] = g.occupied[6, 5] = True
+    path = plan_path(g, g.cell_to_world((3, 3)), g.cell_to_world((8, 8)), robot_radius=0.05,
+                     clearance_weight=0)
+    assert path.cost > 0.5 * math.sqrt(2) + 1e-6  # not the straight diagonal
+    short = simplify_path(path, g, robot_radius=0.05)
+    corner = np.array([0.6, 0.6])  # the shared corner of cells (5, 6) and (6, 5)
+    assert _distance_to_polyline(corner[None], short.xy)[0] > 1e-6
+    wall = OccupancyGrid(np.eye(12, dtype=bool)[::-1], (0.0, 0.0), 0.1)  # a wall of corner-touching cells
+    with pytest.raises(NoPathError):
+        plan_path(wall, (0.25, 0.25), (0.95, 0.95), robot_radius=0.05)
+
+
+def test_planning_errors_say_where_and_what_to_do():
+    g = _grid(80, 60, boxes=[(0.8, 0.8, 1.2, 1.2), (2.5, 0.0, 2.6, 3.0)])  # the wall cuts the map in two
+    with pytest.raises(StartInCollision, match=r"start \(1\.00, 1\.00\).*move the base away from the obst"):
+        plan_path(g, (1.0, 1.0), (2.0, 2.0))
+    with pytest.raises(StartInCollision, match=r"outside the map"):
+        plan_path(g, (-1.0, 1.0), (2.0, 2.0))
+    with pytest.raises(GoalInCollision, match=r"goal \(1\.10, 0\.70\).*choose another goal"):
+        plan_path(g, (2.0, 2.0), (1.1, 0.7))
+    with pytest.raises(NoPathError, match=r"\(0\.50, 2\.00\) to \(3\.50, 2\.00\).*choose another goal"):
+        plan_path(g, (0.5, 2.0), (3.5, 2.0))
+    for err in (StartInCollision, GoalInCollision, NoPathError, PathBlocked, NoReachableGoal):
+        assert issubclass(err, NavigationError)
+
+
+def _simulate(follower, pose, dt=0.05, max_steps=4000, grid_at=None):
+    """Exact unicycle integration of the follower's commands; returns the poses visited."""
+    poses = [tuple(pose)]
+    for k in range(max_steps):
+        cmd = follower.step(pose, None if grid_at is None else grid_at(k, pose))
+        if cmd.done:
+            return np.array(poses), True
+        v, w = cmd.v_mps, cmd.w_rps
+        assert abs(v) <= BASE_MAX_LIN_MPS + 1e-12 and abs(w) <= BASE_MAX_ANG_RPS + 1e-12
+        x, y, th = pose
+        if abs(w) < 1e-9:
+            x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
+        else:
+            x += v / w * (math.sin(th + w * dt) - math.sin(th))
+            y -= v / w * (math.cos(th + w * dt) - math.cos(th))
+        pose = (x, y, th + w * dt)
+        poses.append(pose)
+    return np.array(poses), False
+
+
+@pytest.mark.parametrize("simplify", [True, False])
+def test_follower_reaches_goal_without_touching_obstacles(simplify):
+    # a wall across most of the room forces a detour through the 0.9 m gap at the top, and a block
+    # leaves a 1.1 m passage along the bottom to the goal
+    g = _grid(100, 80, boxes=[(2.0, 0.0, 2.3, 3.1), (3.0, 0.9, 3.6, 4.0)])
+    start, goal, goal_yaw = (0.6, 0.6, -2.5), (4.4, 0.5), 0.3  # starts facing away from the path
+    path = plan_path(g, start[:2], goal)
+    if simplify:
+        path = simplify_path(path, g)
+    poses, done = _simulate(WaypointFollower(path, g, goal_yaw=goal_yaw), start)
+    assert done
+    end = poses[-1]
+    assert np.linalg.norm(end[:2] - path.xy[-1]) <= 0.05
+    assert abs((end[2] - goal_yaw + math.pi) % (2 * math.pi) - math.pi) <= 0.05
+    assert poses[:, 1].max() > 3.1  # it went through the gap
+    assert _obstacle_distance(g, poses[:, :2]).min() >= R  # the footprint never touched an obstacle
+    # it drives on the path: once clear of the start's offset from its cell centre, within 2 cm of it
+    moved = np.linalg.norm(poses[:, :2] - poses[0, :2], axis=1) > 0.3
+    assert _distance_to_polyline(poses[moved, :2], path.xy).max() <= 0.02
+
+
+def test_path_blocked_when_an_obstacle_appears():
+    g = _grid(120, 60)
+    path = simplify_path(plan_path(g, (0.6, 1.5), (5.4, 1.5)), g)
+    blocked = _grid(120, 60, boxes=[(2.6, 1.3, 2.9, 1.7)])  # a box drops onto the path
+    follower = WaypointFollower(path, g)
+    seen = []
+
+    def grid_at(k, pose):
+        seen.append(pose)
+        return blocked if pose[0] > 1.0 else g
+
+    with pytest.raises(PathBlocked, match=r"obstacle at \(2\.6\d, 1\.\d\d\).*replan") as info:
+        _simulate(follower, (0.6, 1.5, 0.0), grid_at=grid_at)
+    x_stop = seen[-1][0]
+    assert 1.0 < x_stop < 2.6 - R  # it stopped before the footprint reached the box
+    assert f"base at ({x_stop:.2f}, " in str(info.value)
+
+
+def _table_grid():
+    rng = np.random.default_rng(5)
+    floor = np.c_[rng.uniform(0, 6, (30000, 2)), np.zeros(30000)]
+    top = np.c_[rng.uniform([2.5, 2.0], [3.7, 2.8], (8000, 2)), np.full(8000, 0.75)]
+    return occupancy_from_points(np.concatenate([floor, top]), bounds=(0, 0, 6, 5))
+
+
+def test_choose_base_goal_parks_within_reach_facing_a_table():
+    g = _table_grid()
+    target = np.array([2.65, 2.4, 0.75])  # on the table top, 0.15 m in from its -x edge
+    start = (0.8, 2.4, 0.0)
+    pose = choose_base_goal(g, target, start)
+    x, y, yaw = pose
+    assert _obstacle_distance(g, [x, y])[0] > R  # footprint collision-free
+    assert np.linalg.norm(T_map_arm(pose)[:3, 3] - target) <= 0.75  # the arm reaches the point
+    assert yaw == pytest.approx(math.atan2(target[1] - y, target[0] - x))  # facing it: the table in front
+    assert x < 2.5 - R  # on the start's side of the table
+    path = plan_path(g, start[:2], (x, y))
+    # cheapest among every qualifying pose, from a reference search over the reference graph
+    graph = _reference_graph(g, R, 1.0, 0.25)
+    cells = np.argwhere(np.ones(g.shape, bool))
+    xy = g.cell_to_world(cells)
+    ring = np.linalg.norm(xy - target[:2], axis=1)
+    yaws = np.arctan2(target[1] - xy[:, 1], target[0] - xy[:, 0])
+    arm = np.array([T_map_arm((px, py, pyaw))[:3, 3] for (px, py), pyaw in zip(xy, yaws)])
+    ok = (ring >= 0.35) & (ring <= 1.0) & (_obstacle_distance(g, xy) > R + 1e-6) & \
+         (np.linalg.norm(arm - target, axis=1) <= 0.75)
+    s = g.world_to_cell(start[:2])
+    cost = dijkstra(graph, indices=s[0] * g.shape[1] + s[1])[cells[:, 0] * g.shape[1] + cells[:, 1]]
+    assert ok.sum() > 20
+    assert path.cost == pytest.approx(cost[ok].min(), rel=1e-9)
+
+
+def test_no_reachable_goal_says_why():
+    g = _table_grid()
+    with pytest.raises(NoReachableGoal, match=r"target \(2\.65, 2\.40, 2\.00\).*beyond reach_m"):
+        choose_base_goal(g, (2.65, 2.4, 2.0), (0.8, 2.4, 0.0))
+    big = _grid(120, 100, boxes=[(1.5, 1.0, 4.5, 4.0)])
+    with pytest.raises(NoReachableGoal, match=r"every pose in range puts the base in collision"):
+        choose_base_goal(big, (3.0, 2.5, 0.75), (0.5, 0.5, 0.0))
+    # the target stands in a walled-in room: free poses within reach, none reachable from the start
+    ring = [(1.5, 1.0, 4.5, 1.1), (1.5, 3.9, 4.5, 4.0), (1.5, 1.0, 1.6, 4.0), (4.4, 1.0, 4.5, 4.0)]
+    walled = _grid(120, 100, boxes=ring)
+    with pytest.raises(NoReachableGoal, match=r"target \(3\.00, 2\.50, 0\.75\).*no path from the start"):
+        choose_base_goal(walled, (3.0, 2.5, 0.75), (0.5, 0.5, 0.0))

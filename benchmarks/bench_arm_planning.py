@@ -3,7 +3,7 @@
 Usage: python benchmarks/bench_arm_planning.py [--n 50] [--seed 0] [--no-write]
 Writes the `bench_arm_planning` section of docs/benchmarks.md (the rest of the file is kept).
 
-Scene (arm frame, panda_link0): the base, a table whose top is 0.35 m below the arm mount, a shelf
+Scene (arm frame, panda_link0): the base, a 0.74 m table (its top 0.34 m above the arm mount, as in the sim room), a shelf
 0.42 m above the right half of the table on two posts, a divider, a box and a can. Each problem
 starts at READY_Q; its goal is the collision-free IK of a random grasp pose 4-20 cm above the table
 (TCP pointing down within 25 degrees, random yaw; a pose without one is drawn again).
@@ -28,9 +28,9 @@ import numpy as np
 from docsection import write_section
 
 from tamma_lerobot.planning.arm import PandaPlanner, PlanningFailed, UnreachablePose
-from tamma_lerobot.robots.mobile_panda import assets
+from tamma_lerobot.robots.mobile_panda import assets, geometry
 
-TABLE_Z = -0.35
+TABLE_Z = 0.74 - geometry.BASE_HEIGHT_M  # a 0.74 m table (the sim room's) in the arm frame
 
 
 def pose(p, R=None) -> np.ndarray:
@@ -139,7 +139,7 @@ def main():
         "",
         (f"`python benchmarks/bench_arm_planning.py --n {a.n} --seed {a.seed}`. {os.cpu_count()} CPU cores "
         f"({platform.machine()}, shared with other jobs), no GPU; pinocchio {pinocchio.__version__} + coal, "
-        f"ruckig {ruckig.__version__}. Table scene in the arm frame (table top 0.35 m below the mount, a shelf "
+        f"ruckig {ruckig.__version__}. Table scene in the arm frame (a 0.74 m table, its top 0.34 m above the mount, a shelf "
         "over half of it on two posts, a divider, a box, a can), start READY_Q, goal = collision-free IK of a "
         "random grasp pose 4-20 cm above the table (TCP down within 25 deg). Edges checked every 0.02 rad, "
         "1 cm planning clearance, 50 random shortcuts + a greedy pass; timing with velocity scaling 0.5, "

@@ -19,7 +19,7 @@ from tamma_lerobot.robots.mobile_panda import assets, geometry
 
 READY = np.array(assets.READY_Q)
 DOWN = np.diag([1.0, -1.0, -1.0])  # TCP pointing down, as at READY_Q
-TABLE_Z = -0.35  # table top, 0.35 m below the arm mount
+TABLE_Z = 0.74 - geometry.BASE_HEIGHT_M  # table top in the arm frame: a 0.74 m table (the sim room's)
 FOLDED = np.array([0.0, -0.3, 0.0, -3.0, 0.0, 0.3, 0.785])  # elbow shut: the hand hits link 2
 
 
@@ -137,9 +137,9 @@ def test_map_frame_helper():
 @pytest.fixture
 def wall_problem(planner):
     planner.add_box("table", (0.6, 1.2, 0.05), pose(0.65, 0.0, TABLE_Z - 0.025, np.eye(3)))
-    qa = planner.ik(pose(0.5, -0.3, 0.0))
-    qb = planner.ik(pose(0.5, 0.3, 0.0))
-    planner.add_box("wall", (0.3, 0.05, 0.6), pose(0.5, 0.0, 0.0, np.eye(3)))
+    qa = planner.ik(pose(0.5, -0.3, TABLE_Z + 0.2))
+    qb = planner.ik(pose(0.5, 0.3, TABLE_Z + 0.2))
+    planner.add_box("wall", (0.3, 0.05, 0.6), pose(0.5, 0.0, TABLE_Z + 0.3, np.eye(3)))
     return planner, qa, qb
 
 

@@ -69,8 +69,9 @@ def test_stations_are_free_around_the_table_and_face_it():
     angles = sorted(math.atan2(y, x) for x, y, _ in stations)
     gaps = np.diff(angles + [angles[0] + 2 * math.pi])
     assert gaps.min() > math.radians(30)  # spread around it
-    box = table_box(grid, target)
-    assert np.allclose(box[1][:2], [1.0, 0.6], atol=0.051) and box[1][2] == pytest.approx(0.74)
+    T_box, size = table_box(grid, target)
+    assert np.allclose(sorted(size[:2]), [0.6, 1.0], atol=0.051) and size[2] == pytest.approx(0.74)
+    assert np.allclose(T_box[:2, 3], [0.0, 0.0], atol=0.03)
 
 
 def test_walled_in_target_is_a_clear_error():
@@ -108,3 +109,55 @@ def test_room_views(planner):
     for v in views:
         T = kin.T_map_cam(v.base_pose, v.q)
         assert T[2, 3] > 1.0 and T[2, 2] < 0  # high, looking down
+
+
+def run(args, cwd, check=True):
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    proc = subprocess.run([str(a) for a in args], cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+    if check:
+        assert proc.returncode == 0, f"{args[0]} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    return proc
+
+
+def test_scan_through_lerobot_record_gives_posed_views_and_survives_a_camera_fault(tmp_path):
+    """lerobot-record + the scanner on the simulated room: episode 0 scans table_0; its view frames
+    unproject (recorded depth, recorded intrinsics, recorded T_map_cam) onto the simulator's table top.
+    The camera then times out in episode 1: the run stops with the camera named and episode 0 loads."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from tamma_lerobot.perception.pointcloud import PinholeIntrinsics, depth_to_mm_u16, depth_to_points
+    from tamma_lerobot.robots.mobile_panda.kinematics import pose7_to_matrix
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+    root = tmp_path / "scan"
+    cam = "--robot.cameras={wrist: {type: tamma_sim_rgbd, width: 160, height: 120, fps: 10, fault_after_reads: 1000}}"  # 2 reads (rgb, depth) per frame
+    proc = run([BIN / "lerobot-record", "--robot.type=tamma_mobile_panda", "--robot.base_action=goal", cam,
+                "--teleop.type=tamma_scanner", "--teleop.views_per_target=4", "--teleop.stations=2",
+                "--dataset.repo_id=local/scan", f"--dataset.root={root}", "--dataset.num_episodes=3",
+                "--dataset.episode_time_s=45", "--dataset.reset_time_s=0", "--dataset.fps=10",
+                "--dataset.push_to_hub=false", "--dataset.single_task=scan", "--display_data=false",
+                "--play_sounds=false"], tmp_path, check=False)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode != 0 and "camera 'wrist'" in log and "base was stopped" in log, log[-3000:]
+    ds = LeRobotDataset("local/scan", root=root)
+    assert ds.meta.total_episodes == 1
+    views = [json.loads(x) for x in (root / "meta" / "tamma_scan_views.jsonl").read_text().splitlines()]
+    assert len(views) == 4 and {v["subscene"] for v in views} == {"table_0"}
+    info = json.loads((root / "meta" / "cameras.json").read_text())["wrist"]
+    intr = PinholeIntrinsics.from_dict(info["intrinsics"])
+    names = ds.meta.features["observation.state"]["names"]
+    pose_idx = [names.index(n) for n in info["pose_features"]]
+    table = next(t for t in TammaRoomSim(seed=0, width=160, height=120).ground_truth_tables() if t["name"] == "table_0")
+    c, s = math.cos(table["yaw"]), math.sin(table["yaw"])
+    for v in views:
+        item = ds[v["frame_index"]]
+        T_map_cam = pose7_to_matrix(item["observation.state"].numpy()[pose_idx])
+        depth_mm = depth_to_mm_u16(item["observation.images.wrist_depth"].numpy()[0], "mm")  # decoder: float mm
+        pts, valid = depth_to_points(depth_mm, intr, depth_unit="mm", T_base_cam=T_map_cam)
+        pts = pts[valid]
+        rel = pts[:, :2] - np.asarray(table["centre"])
+        local = np.stack([rel @ [c, s], rel @ [-s, c]], 1)
+        on_top = (np.abs(local) < np.asarray(table["size"]) / 2 - 0.03).all(1)
+        assert on_top.sum() > 500  # the view looks at the table
+        z = pts[on_top, 2]
+        assert np.mean(np.abs(z - table["height"]) < 0.006) > 0.4, np.percentile(z, [10, 50, 90])

@@ -141,16 +141,32 @@ class SimMobileBackend(MobileBackend):
         self._goal, self._follower, self._goal_status = None, None, "idle"
         self._s().set_base_velocity(float(v), float(w))
 
+    def room_bounds(self, margin: float = 0.0) -> tuple[float, float, float, float]:
+        from tamma_lerobot.sim.tamma_room.scene import ROOM_HALF_M
+
+        h = ROOM_HALF_M - margin
+        return (-h, -h, h, h)
+
     def base_map(self):
         """The occupancy grid the simulated base navigates on (built once per scene)."""
         if self._grid is None:
             from tamma_lerobot.planning.navigation import occupancy_from_points
-            from tamma_lerobot.sim.tamma_room.sim import surface_points
 
-            pts = surface_points(self._s().collision_world(include_objects=False), spacing=0.025)
-            self._grid = occupancy_from_points(pts, resolution=0.05, z_min=0.05, z_max=1.9,
-                                               bounds=self._s().room_bounds())
+            shapes = [sh for sh in self._s().collision_world() if not sh["dynamic"]]
+            self._grid = occupancy_from_points(shape_points(shapes, spacing=0.025), resolution=0.05, z_min=0.05,
+                                               z_max=1.9, bounds=self.room_bounds())
         return self._grid
+
+    def pois(self) -> list[dict]:
+        """The subscenes as a user marks them on the base's map app: a rough centre (within 10 cm)
+        and the top height to the nearest 5 cm. Not the simulator's exact poses."""
+        rng = np.random.default_rng(self.seed + 7919)
+        out = []
+        for t in self._s().ground_truth_tables():
+            x, y = np.asarray(t["centre"], float) + rng.uniform(-0.1, 0.1, 2)
+            out.append({"name": t["name"], "x": float(x), "y": float(y), "z": round(float(t["height"]) * 20) / 20,
+                        "kind": t["kind"]})
+        return out
 
     def command_base_goal(self, x: float, y: float, yaw: float) -> None:
         from tamma_lerobot.planning.navigation import NavigationError, WaypointFollower, plan_path, simplify_path
@@ -190,6 +206,30 @@ class SimMobileBackend(MobileBackend):
         self._goal, self._follower = None, None
         s.set_base_velocity(0.0, 0.0)
         s.set_arm_target(np.asarray(s.arm_q(), float))  # hold where it is
+
+
+def shape_points(shapes: list[dict], spacing: float = 0.025) -> np.ndarray:
+    """Points filling each box/cylinder/sphere of ``collision_world()`` (map frame) on a ``spacing``
+    lattice, surfaces included: the occupancy of a complete mapping run, for the simulated base."""
+    pts = []
+    for sh in shapes:
+        t, size, T = sh["type"], sh["size"], np.asarray(sh["T"], float)
+        if t == "box":
+            half = np.asarray(size) / 2
+        elif t == "cylinder":
+            half = np.array([size[0], size[0], size[1] / 2])
+        elif t == "sphere":
+            half = np.full(3, size[0])
+        else:
+            continue  # the floor plane
+        axes = [np.linspace(-h, h, max(2, int(np.ceil(2 * h / spacing)) + 1)) for h in half]
+        g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        if t == "cylinder":
+            g = g[np.hypot(g[:, 0], g[:, 1]) <= size[0] + 1e-9]
+        elif t == "sphere":
+            g = g[np.linalg.norm(g, axis=1) <= size[0] + 1e-9]
+        pts.append(g @ T[:3, :3].T + T[:3, 3])
+    return np.concatenate(pts) if pts else np.zeros((0, 3))
 
 
 # ---- hardware ------------------------------------------------------------------------------------

@@ -173,7 +173,7 @@ class TammaMobilePanda(Robot):
         rigs.publish(self.config.rig, "follower", self)
         try:
             if self.fence is None and self.backend.kind == "sim":
-                self.fence = list(self.backend.sim.room_bounds(margin=geometry.BASE_RADIUS_M))
+                self.fence = list(self.backend.room_bounds(margin=geometry.BASE_RADIUS_M))
             for cam in self.cameras.values():
                 cam.connect()
             T_hand_cam = getattr(self.backend, "_kin").T_hand_cam

@@ -83,20 +83,30 @@ def cam_to_tcp_target(T_map_cam: np.ndarray, base_pose, T_hand_cam: np.ndarray =
 
 
 def find_stations(grid, target: ScanTarget, n_stations: int = 5, n_rays: int = 48, margin_m: float = 0.12,
-                  max_radius_m: float = 2.0) -> list[tuple[float, float, float]]:
+                  max_radius_m: float = 2.0, max_gap_m: float = 0.25) -> list[tuple[float, float, float]]:
     """Up to ``n_stations`` base poses around ``target``, spread in angle, each the first free
-    footprint along its ray (plus ``margin_m``), facing the target."""
+    footprint along its ray (plus ``margin_m``), facing the target. A side where the first free
+    footprint lies more than ``max_gap_m`` beyond a base radius from the subscene's edge (another
+    obstacle next to it) gives no station."""
     from tamma_lerobot.planning.navigation import footprint_hit
 
     candidates = []
     for k in range(n_rays):
         th = 2 * math.pi * k / n_rays
         d = np.array([math.cos(th), math.sin(th)])
-        for r in np.arange(0.3, max_radius_m, 0.05):
+        r_exit = None  # where the ray leaves the subscene's footprint
+        for r in np.arange(0.0, max_radius_m, 0.05):
             p = np.array([target.x, target.y]) + r * d
-            if not grid.in_bounds(grid.world_to_cell(p)):
+            cell = grid.world_to_cell(p)
+            if not grid.in_bounds(cell):
                 break
+            if r_exit is None:
+                if not grid.is_occupied(cell):
+                    r_exit = r
+                continue
             if footprint_hit(grid, p[None], geometry.BASE_RADIUS_M) is None:
+                if r - r_exit > geometry.BASE_RADIUS_M + max_gap_m:
+                    break  # something else is in the way on this side: the arm would not reach
                 q = np.array([target.x, target.y]) + (r + margin_m) * d
                 if footprint_hit(grid, q[None], geometry.BASE_RADIUS_M) is None:
                     candidates.append((float(q[0]), float(q[1]), float(math.atan2(-d[1], -d[0])), r + margin_m, th))
@@ -119,8 +129,9 @@ def find_stations(grid, target: ScanTarget, n_stations: int = 5, n_rays: int = 4
 
 
 def table_box(grid, target: ScanTarget, max_extent_m: float = 1.5):
-    """The occupied cells connected to the target on the grid, as a map-frame box (centre, size)
-    from the floor to the target's top height; None when nothing is occupied there."""
+    """The occupied cells connected to the target on the grid, as an oriented map-frame box (its
+    pose ``T_map_box`` and size) from the floor to the target's top height (the minimum-area
+    rectangle of the cells); None when nothing is occupied there."""
     from scipy import ndimage
 
     occ = grid.occupied
@@ -139,12 +150,17 @@ def table_box(grid, target: ScanTarget, max_extent_m: float = 1.5):
         if d.min() > 0.5:
             return None
         lab = labels[ys[d.argmin()], xs[d.argmin()]]
+    import cv2
+
     ys, xs = np.nonzero(labels == lab)
-    pts = np.array([grid.cell_to_world((y, x)) for y, x in ((ys.min(), xs.min()), (ys.max(), xs.max()))])
-    lo, hi = pts.min(0) - grid.resolution / 2, pts.max(0) + grid.resolution / 2
-    size = np.minimum(hi - lo, max_extent_m)
-    centre = (lo + hi) / 2
-    return np.array([centre[0], centre[1], target.z / 2]), np.array([size[0], size[1], target.z])
+    xy = grid.cell_to_world(np.stack([ys, xs], 1)).astype(np.float32)
+    (cx, cy), (w, h), ang = cv2.minAreaRect(xy)
+    size = np.minimum(np.array([w, h]) + grid.resolution, max_extent_m)
+    T = np.eye(4)
+    a = math.radians(ang)
+    T[:3, :3] = [[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = [cx, cy, target.z / 2]
+    return T, np.array([size[0], size[1], target.z])
 
 
 def set_station_scene(planner, grid, target: ScanTarget | None, base_pose) -> None:
@@ -152,9 +168,7 @@ def set_station_scene(planner, grid, target: ScanTarget | None, base_pose) -> No
     planner.clear()
     box = table_box(grid, target) if target is not None else None
     if box is not None:
-        T_box = np.eye(4)
-        T_box[:3, 3] = box[0]
-        planner.add_box("table", box[1], np.linalg.inv(geometry.T_map_arm(base_pose)) @ T_box)
+        planner.add_box("table", box[1], np.linalg.inv(geometry.T_map_arm(base_pose)) @ box[0])
 
 
 def plan_views(planner, grid, target: ScanTarget, n_views: int = 20, n_stations: int = 5,

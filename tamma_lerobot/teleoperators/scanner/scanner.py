@@ -57,11 +57,15 @@ class TammaScanner(Teleoperator):
         super().__init__(config)
         self.config = config
         self._robot = None
+        self._connected = False
         self._planner = None
         self._program = None
         self._episode = 0
         self.targets: list[ScanTarget] = []
         self.log: list[dict] = []  # what was planned and skipped, per subscene
+
+    def __str__(self) -> str:
+        return f"tamma_scanner(rig={self.config.rig})"
 
     @cached_property
     def action_features(self) -> dict:
@@ -74,7 +78,7 @@ class TammaScanner(Teleoperator):
 
     @property
     def is_connected(self) -> bool:
-        return self._robot is not None
+        return self._connected
 
     @property
     def is_calibrated(self) -> bool:
@@ -87,24 +91,28 @@ class TammaScanner(Teleoperator):
         pass
 
     def connect(self, calibrate: bool = True) -> None:
-        if self._robot is not None:
+        # lerobot-record connects the teleoperator before the robot: the robot is found on first use
+        if self._connected:
             raise DeviceAlreadyConnectedError(f"{self} already connected")
+        from tamma_lerobot.planning.arm import PandaPlanner
+
+        self._planner = PandaPlanner(seed=self.config.seed)
+        self._connected = True
+        self._episode = 0
+        self._program = None
+        rigs.on_episode_boundary(self.config.rig, "tamma_scanner", self._episode_boundary)
+
+    def _attach(self) -> None:
         robot = rigs.require(self.config.rig, "follower", "mobile Panda",
-                             "connect --robot.type=tamma_mobile_panda with the same rig first")
+                             "connect --robot.type=tamma_mobile_panda with the same rig")
         if getattr(robot, "name", "") != "tamma_mobile_panda" or robot.config.base_action != "goal":
             raise ScannerError("the scanner drives a tamma_mobile_panda in goal mode: pass "
                                "--robot.type=tamma_mobile_panda --robot.base_action=goal")
-        from tamma_lerobot.planning.arm import PandaPlanner
-
         self._robot = robot
-        self._planner = PandaPlanner(seed=self.config.seed)
         self.targets = self._load_targets()
         if not self.targets:
             raise ScannerError("no subscene to scan: give --teleop.targets, --teleop.targets_file, or mark POIs "
                                "on the base's map")
-        self._episode = 0
-        self._program = None
-        rigs.on_episode_boundary(self.config.rig, "tamma_scanner", self._episode_boundary)
         n = len(self.targets) + (1 if self.config.room_views > 0 else 0)
         logger.info("%s: %d subscenes %s%s -> record %d episodes", self, len(self.targets),
                     [t.name for t in self.targets], " + room" if self.config.room_views else "", n)
@@ -219,22 +227,25 @@ class TammaScanner(Teleoperator):
             yield self._action(st.q, tuple(st.base_pose))
 
     def get_action(self) -> dict:
-        if self._robot is None:
+        if not self._connected:
             raise DeviceNotConnectedError(f"{self} is not connected")
+        if self._robot is None:
+            self._attach()
         if self._program is None:
             rigs.publish(self.config.rig, "scan_pending_view", None)
             self._program = self._run(self._episode)
         try:
             return next(self._program)
         except ScanPlanningError as err:
-            raise ScannerError(f"{self}: {err}") from err
+            raise ScannerError(f"tamma_scanner: {err}") from err
 
     def send_feedback(self, feedback: dict) -> None:
         pass
 
     def disconnect(self) -> None:
-        if self._robot is None:
+        if not self._connected:
             raise DeviceNotConnectedError(f"{self} is not connected")
+        self._connected = False
         rigs.on_episode_boundary(self.config.rig, "tamma_scanner", None)
         rigs.withdraw(self.config.rig, "scan_pending_view")
         self._robot = None

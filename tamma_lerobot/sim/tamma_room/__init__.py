@@ -1,0 +1,26 @@
+"""MuJoCo room for TaMMa (target-driven multi-subscene mobile manipulation): a Franka Panda on a
+SLAMTEC Hermes base among table subscenes, with cups, mugs, a bottle of pourable "liquid" and more.
+
+Two layouts (``LAYOUTS``): ``three_tables`` (three tables ~1 m apart) and ``four_subscenes`` (shelf,
+sink, two tables: the long task). Seeded randomisation, a wrist RGB-D camera and a free camera with the
+D435 intrinsics of ``robots/mobile_panda/geometry.py``, and evaluator-only ground truth.
+World, frames, ranges and the Panda model's licence: ``robots/mobile_panda/sim_world.md``.
+"""
+
+from .objects import LIQUID_ML_PER_PARTICLE, LIQUID_PARTICLES, ObjectSpec, catalogue
+from .scene import LAYOUT_SPECS, LAYOUTS, RoomLayout, panda_joint_limits, sample_layout, scene_xml
+from .sim import TammaRoomSim
+
+__all__ = [
+    "LAYOUTS",
+    "LAYOUT_SPECS",
+    "LIQUID_ML_PER_PARTICLE",
+    "LIQUID_PARTICLES",
+    "ObjectSpec",
+    "RoomLayout",
+    "TammaRoomSim",
+    "catalogue",
+    "panda_joint_limits",
+    "sample_layout",
+    "scene_xml",
+]

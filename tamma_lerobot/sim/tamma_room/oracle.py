@@ -1,0 +1,936 @@
+"""ORACLE task runner for the TaMMa room: pick & place, stacking, pouring and tidy-up across tables,
+solved with the simulator's GROUND TRUTH.
+
+``OracleTaskRunner`` reads where every table, obstacle and object is from the evaluator-only ground
+truth of ``TammaRoomSim`` (``ground_truth_objects``, ``ground_truth_tables``, ``collision_world``)
+instead of perceiving it. Everything else is the real robot stack, executed physically in the
+simulator:
+
+- navigation: ``choose_base_goal`` on the base's occupancy grid (the static shapes of
+  ``collision_world``, rasterised with ``backends.shape_points`` as ``SimMobileBackend.base_map``
+  does), ``plan_path`` + ``simplify_path``, and ``WaypointFollower`` driving the base through
+  ``set_base_velocity`` one control period at a time;
+- arm: ``PandaPlanner`` with the scene mirrored into the arm frame (tables, obstacles and walls as
+  boxes/cylinders, objects as ``grasps.object_shape``), ``rank_grasps``, RRT-Connect to the
+  pre-grasp, straight Cartesian approach / lift / descent / retreat, ruckig trajectories streamed
+  to ``set_arm_target`` every control period;
+- grasping is physical: the fingers close with the simulator's 5 N cap and friction alone holds the
+  object. Nothing is welded or teleported while a task runs.
+
+It proves that a task is physically solvable in this simulator and gives an upper bound for
+perception-driven runs: a perception pipeline can at best match it. Its numbers must never be
+reported as perception results.
+
+Ground truth is used for *where things are* (poses, sizes, categories) and to judge success; the
+motions themselves only go through the simulator's robot commands.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tamma_lerobot.planning import grasps as G
+from tamma_lerobot.planning.arm import PandaPlanner, PlanningFailed, UnreachablePose
+from tamma_lerobot.planning.ik import IKError
+from tamma_lerobot.planning.navigation import (
+    NavigationError,
+    WaypointFollower,
+    choose_base_goal,
+    occupancy_from_points,
+    plan_path,
+    simplify_path,
+)
+from tamma_lerobot.robots.mobile_panda import assets, geometry
+
+from . import scene as S
+
+TASK_KINDS = ("pick_place", "stack", "pour", "tidy_up")
+SMALL_CATEGORIES = ("cube", "sponge", "toy")  # what tidy_up clears off a table
+PICKABLE_CATEGORIES = ("cube", "sponge", "toy", "cup", "mug")  # objects of pick_place tasks
+RECEPTACLES = ("basket", "bowl", "plate")  # targets of pick_place tasks (the object goes inside)
+POUR_TARGETS = ("cup", "mug")
+POUR_SUCCESS_ML = 150.0
+READY_Q = np.array(assets.READY_Q, float)
+
+
+class OracleFailure(RuntimeError):
+    """A task step failed: ``stage`` (navigate, grasp_plan, approach, grasp, lift, carry, place_plan,
+    place, release, pour, verify) and ``object`` say where and with what."""
+
+    def __init__(self, stage: str, obj: str | None, message: str):
+        super().__init__(f"oracle {stage} failed for {obj!r}: {message}")
+        self.stage, self.object, self.reason = stage, obj, message
+        self.result: dict | None = None  # what a composite skill had achieved (tidy_up)
+
+
+@dataclass
+class Held:
+    name: str
+    grasp: G.Grasp  # T_obj_tcp: measured after closing
+    width_m: float  # finger opening on the object
+    T_tcp_obj: np.ndarray
+
+
+@dataclass
+class _Stats:
+    steps: int = 0
+    max_track_err_rad: float = 0.0
+    track_errs: list = field(default_factory=list)
+    plan_wall_s: float = 0.0
+    unexpected_contacts: list = field(default_factory=list)
+
+
+def _trans(x, y, z) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def _rot_z(a: float) -> np.ndarray:
+    T = np.eye(4)
+    c, s = math.cos(a), math.sin(a)
+    T[:2, :2] = [[c, -s], [s, c]]
+    return T
+
+
+def _yaw(T) -> float:
+    return math.atan2(T[1, 0], T[0, 0])
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class OracleTaskRunner:
+    """Runs TaMMa tasks in a ``TammaRoomSim`` with ground-truth object poses (an ORACLE: upper bound).
+
+    Skills: ``navigate_to_reach``, ``pick``, ``place`` (``on=`` / ``inside=`` / ``at=``), ``stack``,
+    ``pour``, ``tidy_up``; ``run(task)`` executes one task dict (see ``TASK_KINDS``) and judges it
+    from the simulator state. Each skill raises ``OracleFailure`` with the failing stage.
+    """
+
+    def __init__(self, sim, planner: PandaPlanner | None = None, *, standoffs_m=(0.55, 0.65, 0.75, 0.85),
+                 carry_max_lin_mps: float = 0.5, max_grasps: int = 4, plan_timeout_s: float = 4.0,
+                 scene_radius_m: float = 1.4, verbose: bool = False):
+        self.sim = sim
+        self.planner = planner if planner is not None else PandaPlanner()
+        self.standoffs_m = tuple(standoffs_m)
+        self.carry_max_lin = float(carry_max_lin_mps)
+        self.max_grasps, self.plan_timeout_s = int(max_grasps), float(plan_timeout_s)
+        self.scene_radius_m = float(scene_radius_m)
+        self.verbose = verbose
+        self.held: Held | None = None
+        self.stats = _Stats()
+        self.events: list[tuple[float, str, str]] = []
+        self._grid = None
+        self._grid_key = None
+
+    # ---- ground truth (where things are) -------------------------------------------------------
+    def objects(self) -> dict[str, dict]:
+        return {o["name"]: o for o in self.sim.ground_truth_objects()}
+
+    def tables(self) -> dict[str, dict]:
+        return {t["name"]: t for t in self.sim.ground_truth_tables()}
+
+    def _log(self, stage: str, msg: str) -> None:
+        self.events.append((self.sim.time_s, stage, msg))
+        if self.verbose:
+            print(f"[oracle {self.sim.time_s:7.1f}s] {stage}: {msg}", flush=True)
+
+    def base_map(self):
+        """The base's occupancy grid: the static shapes of ``collision_world`` (rebuilt per episode)."""
+        key = (self.sim.episode_seed, id(self.sim.room))
+        if self._grid is None or self._grid_key != key:
+            from tamma_lerobot.robots.mobile_panda.backends import shape_points
+
+            shapes = [sh for sh in self.sim.collision_world() if not sh["dynamic"]]
+            h = S.ROOM_HALF_M
+            self._grid = occupancy_from_points(shape_points(shapes, spacing=0.025), resolution=0.05, z_min=0.05,
+                                               z_max=1.9, bounds=(-h, -h, h, h))
+            self._grid_key = key
+        return self._grid
+
+    # ---- low-level execution ---------------------------------------------------------------------
+    def _step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.sim.step()
+            self.stats.steps += 1
+
+    def _execute(self, traj, hold_steps: int = 2, allowed: tuple = ()) -> float:
+        """Stream ``traj`` to the arm servos, one sample per control period; returns the largest joint
+        tracking error (rad) at the end of a period."""
+        dt = self.sim.control_period_s
+        n = max(1, math.ceil(traj.duration / dt - 1e-9))
+        worst = 0.0
+        for k in range(1, n + hold_steps + 1):
+            q = traj.sample(min(k * dt, traj.duration))[0]
+            self.sim.set_arm_target(q)
+            self._step()
+            worst = max(worst, float(np.abs(self.sim.arm_q() - q).max()))
+            bad = [c for c in self.sim.arm_contacts() if not any(a in c[1] for a in allowed)]
+            if bad and len(self.stats.unexpected_contacts) < 50:
+                self.stats.unexpected_contacts.append((round(self.sim.time_s, 1), bad[0]))
+        self.stats.track_errs.append(worst)
+        self.stats.max_track_err_rad = max(self.stats.max_track_err_rad, worst)
+        return worst
+
+    def _gripper(self, width: float, max_s: float = 2.5) -> float:
+        """Command the opening and step until the width stops changing (physical closing)."""
+        self.sim.set_gripper(width)
+        prev, still = self.sim.gripper_width(), 0
+        for _ in range(max(1, int(max_s / self.sim.control_period_s))):
+            self._step()
+            w = self.sim.gripper_width()
+            still = still + 1 if abs(w - prev) < 3e-4 else 0
+            prev = w
+            if still >= 2:
+                break
+        return self.sim.gripper_width()
+
+    def _settle(self, max_s: float = 1.5) -> None:
+        for _ in range(max(1, int(max_s / self.sim.control_period_s))):
+            self._step()
+            if self.sim.is_stable():
+                break
+
+    # ---- navigation ----------------------------------------------------------------------------------
+    def _drive(self, path, goal_yaw: float, max_lin: float, timeout_s: float = 90.0, what=None) -> None:
+        grid = self.base_map()
+        f = WaypointFollower(path, grid, goal_yaw=goal_yaw, max_lin_mps=max_lin)
+        dt = self.sim.control_period_s
+        carrying = self.held is not None
+        dv_max, dw_max = (0.6 if carrying else 2.0) * dt, (1.5 if carrying else 4.0) * dt  # accel limits
+        v0 = w0 = 0.0
+        t_end = self.sim.time_s + timeout_s
+        try:
+            while True:
+                cmd = f.step(self.sim.base_pose())
+                if cmd.done:
+                    break
+                v = float(np.clip(cmd.v_mps, v0 - dv_max, v0 + dv_max))
+                w = float(np.clip(cmd.w_rps, w0 - dw_max, w0 + dw_max))
+                v0, w0 = self.sim.set_base_velocity(v, w)
+                self._step()
+                if self.sim.time_s > t_end:
+                    raise OracleFailure("navigate", what, f"the base did not reach its goal in {timeout_s:.0f} s")
+        except NavigationError as err:
+            raise OracleFailure("navigate", what, str(err)) from err
+        finally:
+            self.sim.set_base_velocity(0.0, 0.0)
+        self._step()
+
+    def navigate_to_reach(self, point_xyz, feasible=None, what: str | None = None) -> tuple[float, float, float]:
+        """Drive the base to a pose from which the arm reaches ``point_xyz`` (map). ``feasible(pose)``
+        (optional) vets each candidate pose (e.g. a grasp exists there); the first feasible one of the
+        standoff rings ``standoffs_m`` (nearest first) wins. Returns the reached base pose."""
+        point = np.asarray(point_xyz, float)
+        pose = self.sim.base_pose()
+        if feasible is not None and float(np.hypot(*(point[:2] - pose[:2]))) < 1.0 and feasible(pose):
+            self._log("navigate", f"{what}: already in reach at {np.round(pose, 2).tolist()}")
+            return pose
+        grid = self.base_map()
+        tried, seen, goal = [], [], None
+        for hi in self.standoffs_m:
+            try:
+                cand = choose_base_goal(grid, point, pose, reach_m=1.0, standoff_m=(0.30, hi))
+            except NavigationError as err:
+                tried.append(f"standoff <= {hi:.2f} m: {err}")
+                continue
+            if any(np.allclose(cand[:2], c[:2], atol=1e-6) for c in seen):
+                continue
+            seen.append(cand)
+            if feasible is None or feasible(cand):
+                goal = cand
+                break
+            tried.append(f"pose {np.round(cand, 2).tolist()} (standoff <= {hi:.2f} m) fails the arm check")
+        if goal is None:
+            raise OracleFailure("navigate", what, "no base pose from which the arm can do it: " + "; ".join(tried))
+        try:
+            path = simplify_path(plan_path(grid, pose[:2], goal[:2]), grid)
+        except NavigationError as err:
+            raise OracleFailure("navigate", what, str(err)) from err
+        self._log("navigate", f"{what}: to {np.round(goal, 2).tolist()} ({path.length_m:.2f} m)")
+        self._drive(path, goal[2], self.carry_max_lin if self.held else geometry.BASE_MAX_LIN_MPS, what=what)
+        return self.sim.base_pose()
+
+    # ---- the planner's mirror of the scene ---------------------------------------------------------
+    def _T_arm_map(self, base_pose=None) -> np.ndarray:
+        return np.linalg.inv(geometry.T_map_arm(self.sim.base_pose() if base_pose is None else base_pose))
+
+    def _mirror(self, base_pose=None, exclude=(), detailed=()) -> None:
+        """Fill the planner's scene (arm frame at ``base_pose``) from ground truth: static shapes and
+        objects within ``scene_radius_m`` of the arm, objects as ``object_shape``; those in
+        ``detailed`` (a container to put something in) as their real geoms."""
+        pl = self.planner
+        pl.clear()
+        T_am = self._T_arm_map(base_pose)
+        p_arm = np.linalg.inv(T_am)[:3, 3]
+        pl.add_box("floor", (6.0, 6.0, 0.02), T_am @ _trans(0.0, 0.0, -0.011))
+        for sh in self.sim.collision_world():
+            owner = sh["owner"]
+            if owner == "floor" or (sh["dynamic"] and owner not in detailed):
+                continue
+            if self.held is not None and owner == self.held.name:
+                continue
+            T = T_am @ sh["T"]
+            ext = float(np.linalg.norm(sh["size"])) if sh["type"] == "box" else float(sum(sh["size"]))
+            if sh["owner"] != "wall" and np.linalg.norm(sh["T"][:2, 3] - p_arm[:2]) - ext / 2 > self.scene_radius_m:
+                continue
+            if sh["type"] == "box":
+                pl.add_box(sh["name"], sh["size"], T)
+            elif sh["type"] == "cylinder":
+                pl.add_cylinder(sh["name"], sh["size"][0], sh["size"][1], T)
+            elif sh["type"] == "sphere":
+                pl.add_sphere(sh["name"], sh["size"][0], T)
+        for name, o in self.objects().items():
+            if name in exclude or name in detailed or (self.held is not None and name == self.held.name):
+                continue
+            if np.linalg.norm(o["centre"][:2] - p_arm[:2]) > self.scene_radius_m:
+                continue
+            G.add_object(pl, name, o["category"], o["size"], T_am @ o["T_map_obj"])
+
+    def _support_names(self, table: str | None) -> list[str]:
+        return [n for n in self.planner.objects() if table and n.startswith(table + "/")]
+
+    # ---- planning helpers --------------------------------------------------------------------------
+    def _timed(self, fn, *a, **kw):
+        t0 = time.perf_counter()
+        try:
+            return fn(*a, **kw)
+        finally:
+            self.stats.plan_wall_s += time.perf_counter() - t0
+
+    def _tilt_ok(self, W: np.ndarray, max_tilt_rad: float) -> bool:
+        if self.held is None:
+            return True
+        R_tcp_obj = self.held.T_tcp_obj[:3, :3]
+        for q in W:
+            z = (self.planner.fk(q)[:3, :3] @ R_tcp_obj)[:, 2]
+            if z[2] < math.cos(max_tilt_rad):
+                return False
+        return True
+
+    def _plan_to(self, q0, T_goal=None, q_goal=None, upright: bool = False, speed: float | None = None,
+                 what=None, stage="plan"):
+        """A trajectory from ``q0`` to the TCP pose ``T_goal`` or the joints ``q_goal``. With a pose goal
+        or ``upright``, straight Cartesian lines first (``upright``: also via a point above the goal,
+        turning about the vertical), which keep a held container's orientation; else RRT-Connect. With
+        ``upright``, RRT paths that tilt the held container more than 25 deg (liquid inside) are
+        rejected."""
+        pl = self.planner
+        errors = []
+        if T_goal is not None or upright:
+            T_end = np.asarray(T_goal, float) if T_goal is not None else pl.fk(q_goal)
+            routes = [[T_end]]
+            if upright:
+                T_via = T_end.copy()
+                T_via[2, 3] = max(T_end[2, 3], pl.fk(q0)[2, 3]) + 0.05
+                routes.append([T_via, T_end])
+            for route in routes:
+                try:
+                    W = [np.asarray(q0, float)]
+                    for T in route:
+                        W.extend(self._timed(pl.plan_cartesian, W[-1], T, step_m=0.01, rot_step_rad=0.04,
+                                             max_jump_rad=0.15).waypoints[1:])
+                    if q_goal is not None and np.abs(W[-1] - q_goal).max() > 1e-3:
+                        # the line ended in another arm configuration: join the goal's, if near and free
+                        seg = np.linspace(W[-1], q_goal, max(2, int(np.abs(q_goal - W[-1]).max() / 0.02) + 1))
+                        if np.abs(q_goal - W[-1]).max() > 0.3 or any(pl.in_collision(q) for q in seg[1:]) or (
+                                upright and not self._tilt_ok(seg, math.radians(25))):
+                            raise PlanningFailed("the line ends in another arm configuration than the goal's")
+                        W.append(np.asarray(q_goal, float))
+                    return self._timed(pl.time_parameterize, np.array(W), max_tcp_speed_mps=speed)
+                except PlanningFailed as err:
+                    errors.append(f"cartesian ({len(route)} lines): {err}")
+        if q_goal is None:
+            try:
+                q_goal = self._timed(pl.ik, T_goal, q_seed=q0)
+            except UnreachablePose as err:
+                raise OracleFailure(stage, what, f"{'; '.join(errors)}; IK: {err}") from err
+        for attempt in range(6 if upright else 2):
+            try:
+                path = self._timed(pl.plan, q0, q_goal, timeout_s=self.plan_timeout_s, seed=attempt)
+            except PlanningFailed as err:
+                errors.append(f"rrt: {err}")
+                continue
+            if upright and not self._tilt_ok(path.interpolate(0.05), math.radians(25)):
+                errors.append("rrt: path tilts the held container")
+                continue
+            return self._timed(pl.time_parameterize, path, max_tcp_speed_mps=speed)
+        raise OracleFailure(stage, what, "; ".join(errors))
+
+    def _cartesian(self, q0, T_goal, speed: float = 0.1, what=None, stage="plan"):
+        try:
+            path = self._timed(self.planner.plan_cartesian, q0, T_goal, step_m=0.005)
+            return self._timed(self.planner.time_parameterize, path, max_tcp_speed_mps=speed)
+        except PlanningFailed as err:
+            raise OracleFailure(stage, what, f"straight line: {err}") from err
+
+    def _home(self, what=None) -> None:
+        """Arm back to READY_Q (the driving pose) when it is not there."""
+        q = self.sim.arm_q()
+        if np.abs(q - READY_Q).max() < 0.02:
+            return
+        self._mirror()
+        self.planner.finger_width_m = min(self.sim.gripper_width(), geometry.GRIPPER_MAX_WIDTH_M)
+        traj = self._plan_to(q, q_goal=READY_Q, what=what, stage="home")
+        self._execute(traj)
+
+    # ---- grasp candidates ---------------------------------------------------------------------------
+    def _grasp_candidates(self, o: dict, purpose: str = "place") -> list[G.Grasp]:
+        cat, size, spec = o["category"], o["size"], self.sim.object_specs[o["name"]]
+        if cat == "bowl":  # no bowl primitives: pinch its rim like a cup's
+            return G._rim("bowl/rim", spec.params["rim_radius"], size[2])
+        if cat == "basket":
+            raise OracleFailure("grasp_plan", o["name"], "the simulated basket has no handle to grasp")
+        if cat == "bottle":
+            cands = G.grasps("bottle", size, neck_diameter_m=2 * (spec.params["neck_inner_radius"] + 0.003))
+            if purpose == "pour":  # a level grip on the body: tilting it then only rolls the wrist
+                cands = [g for g in cands if g.name.startswith("bottle/body") and g.name.endswith("pitch=0")]
+            return cands
+        return G.grasps(cat, size)
+
+    def _rank(self, name: str, base_pose=None, max_results: int = 1, purpose: str = "place"):
+        o = self.objects()[name]
+        self._mirror(base_pose)
+        T_arm_obj = self._T_arm_map(base_pose) @ o["T_map_obj"]
+        cands = self._grasp_candidates(o, purpose)
+        return self._timed(G.rank_grasps, self.planner, cands, T_arm_obj, q_seed=self.sim.arm_q(),
+                           object_name=name, max_results=max_results, check_approach=True)
+
+    # ---- skills ----------------------------------------------------------------------------------------
+    def pick(self, name: str, purpose: str = "place") -> Held:
+        """Drive to ``name``, grasp it physically, lift it and bring it to the carry pose."""
+        if self.held is not None:
+            raise OracleFailure("pick", name, f"already holding {self.held.name!r}")
+        objs = self.objects()
+        if name not in objs:
+            raise OracleFailure("pick", name, f"no such object (have {sorted(objs)})")
+        o = objs[name]
+        self._home(name)
+        self.navigate_to_reach(o["centre"], lambda p: bool(self._rank(name, p, 1, purpose)), name)
+        o = self.objects()[name]
+        ranked = self._rank(name, None, self.max_grasps, purpose)
+        if not ranked:
+            raise OracleFailure("grasp_plan", name, "no reachable, collision-free grasp from the base pose")
+        pl = self.planner
+        q0 = self.sim.arm_q()
+        chosen, errors = None, []
+        for r in ranked:
+            pl.finger_width_m = r.grasp.width_m
+            try:
+                to_pre = self._plan_to(q0, q_goal=r.q_pregrasp, what=name, stage="grasp_plan")
+                with pl.allowing(name):
+                    approach = self._cartesian(r.q_pregrasp, r.T_arm_tcp, speed=0.08, what=name, stage="grasp_plan")
+            except OracleFailure as err:
+                errors.append(f"{r.grasp.name}: {err.reason}")
+                continue
+            chosen = (r, to_pre, approach)
+            break
+        if chosen is None:
+            raise OracleFailure("grasp_plan", name, "; ".join(errors))
+        r, to_pre, approach = chosen
+        self._log("pick", f"{name}: grasp {r.grasp.name}")
+        self.sim.set_gripper(r.grasp.width_m)
+        self._execute(to_pre)
+        self._execute(approach, allowed=(name,))
+        z0 = float(self.objects()[name]["T_map_obj"][2, 3])
+        width = self._gripper(0.0)
+        if width < max(0.004, 0.4 * r.grasp.object_width_m):
+            self._gripper(geometry.GRIPPER_MAX_WIDTH_M)
+            raise OracleFailure("grasp", name, f"the fingers closed to {width * 1000:.1f} mm: nothing between them")
+        o = self.objects()[name]
+        T_map_tcp = self.sim.T_map_tcp()
+        T_tcp_obj = np.linalg.solve(T_map_tcp, o["T_map_obj"])
+        grasp = dataclasses.replace(r.grasp, T_obj_tcp=np.linalg.inv(T_tcp_obj))
+        shape, T_obj_shape = G.object_shape(o["category"], o["size"])
+        support = self._support_names(o["table"])
+        pl.finger_width_m = min(width, geometry.GRIPPER_MAX_WIDTH_M)
+        pl.attach(name, T_tcp_obj @ T_obj_shape, shape, allow=support)
+        self.held = Held(name, grasp, width, T_tcp_obj)
+        try:
+            q = self.sim.arm_q()
+            T_lift = _trans(0.0, 0.0, r.grasp.lift_m) @ pl.fk(q)
+            lift = self._cartesian(q, T_lift, speed=0.08, what=name, stage="lift")
+            self._execute(lift, allowed=(name,))
+            dz = float(self.objects()[name]["T_map_obj"][2, 3]) - z0
+            if dz < 0.5 * r.grasp.lift_m:
+                raise OracleFailure("lift", name, f"the object rose {dz * 100:.1f} cm of {r.grasp.lift_m * 100:.0f} cm: "
+                                    "it slipped out of the fingers")
+            for s in support:
+                pl.disallow(name, s)
+            self._to_carry(name)
+        except OracleFailure:
+            self._abort_hold()
+            raise
+        self._log("pick", f"{name}: held, width {width * 1000:.1f} mm")
+        return self.held
+
+    def _abort_hold(self) -> None:
+        self.sim.set_gripper(geometry.GRIPPER_MAX_WIDTH_M)
+        self._step(5)
+        self.planner.detach()
+        self.held = None
+
+    def _holding(self, name: str, tol_m: float = 0.02) -> bool:
+        """Ground truth: the object still sits where the grasp put it relative to the TCP."""
+        o = self.objects()[name]
+        T = np.linalg.solve(self.sim.T_map_tcp(), o["T_map_obj"])
+        return float(np.linalg.norm(T[:3, 3] - self.held.T_tcp_obj[:3, 3])) < tol_m
+
+    def _to_carry(self, name: str) -> None:
+        """Pull the held object back over the base, upright, its bottom 0.5 m above the arm mount."""
+        pl = self.planner
+        q = self.sim.arm_q()
+        T_arm_tcp = pl.fk(q)
+        T_arm_obj = T_arm_tcp @ self.held.T_tcp_obj
+        az = math.atan2(T_arm_obj[1, 3], T_arm_obj[0, 3])
+        upright = self.sim.object_specs[name].interior is not None
+        errors = []
+        for rad, z in ((0.40, 0.50), (0.35, 0.50), (0.45, 0.45), (0.30, 0.55), (0.50, 0.45)):
+            T_goal_obj = T_arm_obj.copy()
+            T_goal_obj[:3, 3] = (rad * math.cos(az), rad * math.sin(az), max(z, T_arm_obj[2, 3]))
+            T_goal = T_goal_obj @ self.held.grasp.T_obj_tcp
+            try:
+                traj = self._plan_to(q, T_goal, upright=upright, speed=0.15, what=name, stage="carry")
+            except OracleFailure as err:
+                errors.append(err.reason)
+                continue
+            self._execute(traj, allowed=(name,))
+            if not self._holding(name):
+                raise OracleFailure("carry", name, "the object slipped in the hand on the way to the carry pose")
+            return
+        raise OracleFailure("carry", name, "no carry pose: " + " | ".join(errors[:2]))
+
+    # ---- placing -----------------------------------------------------------------------------------
+    def _interior_floor(self, name: str) -> float:
+        it = self.sim.object_specs[name].interior
+        return float(it.profile[0][0] if it.kind == "revolved" else it.dims[2])
+
+    def _fits_inside(self, obj: str, container: str, x: float, y: float, yaw: float) -> bool:
+        return fits_inside(self.sim.object_specs[obj], self.sim.object_specs[container], x, y, yaw)
+
+    def _place_goals(self, name: str, on=None, inside=None, at=None, table=None) -> tuple[list, np.ndarray, list]:
+        """Candidate object poses (map) for the placement, the point to drive to and the planner names
+        the held object may touch at the end of its descent."""
+        objs = self.objects()
+        spec = self.sim.object_specs[name]
+        goals = []
+        yaws = [k * math.pi / 4 for k in range(8)]
+        if on is not None:
+            if on not in objs:
+                raise OracleFailure("place_plan", name, f"no target {on!r}")
+            t = objs[on]
+            for a in yaws:
+                goals.append(t["T_map_obj"] @ G.place_on_top(t["size"], a, clearance_m=0.003))
+            return goals, t["centre"] + [0, 0, t["size"][2] / 2], [on]
+        if inside is not None:
+            if inside not in objs or self.sim.object_specs[inside].interior is None:
+                raise OracleFailure("place_plan", name, f"{inside!r} is not a container here")
+            c = objs[inside]
+            Tc = c["T_map_obj"]
+            floor = self._interior_floor(inside)
+            # other objects already inside: keep the footprint away from theirs
+            others = []
+            for n2, o2 in objs.items():
+                if n2 in (name, inside):
+                    continue
+                p = np.linalg.solve(Tc, np.r_[o2["T_map_obj"][:3, 3] + [0, 0, 0.005], 1.0])[:3]
+                if self.sim.object_specs[inside].interior.contains(p[None])[0]:
+                    Tl = np.linalg.solve(Tc, o2["T_map_obj"])
+                    others.append(S.place_polygon(self.sim.object_specs[n2].footprint, Tl[0, 3], Tl[1, 3], _yaw(Tl)))
+            it = self.sim.object_specs[inside].interior
+            span = (it.dims[0], it.dims[1]) if it.kind == "box" else (it.profile[0][1], it.profile[0][1])
+            cells = [(0.0, 0.0)] + [(fx * span[0] * 0.5, fy * span[1] * 0.5) for fx in (-1, 0, 1) for fy in (-1, 0, 1)
+                                    if (fx, fy) != (0, 0)]
+            scored = []
+            for x, y in cells:
+                for a in yaws:
+                    if not self._fits_inside(name, inside, x, y, a):
+                        continue
+                    P = S.place_polygon(spec.footprint, x, y, a)
+                    gap = min((S.convex_gap(P, Q) for Q in others), default=1.0)
+                    if gap < 0.01:
+                        continue
+                    scored.append((-min(gap, 0.05), math.hypot(x, y), Tc @ _trans(x, y, floor + 0.004) @ _rot_z(a)))
+            scored.sort(key=lambda s: (s[0], s[1]))
+            goals = [s[2] for s in scored]
+            if not goals:
+                raise OracleFailure("place_plan", name, f"{name!r} does not fit inside {inside!r}")
+            names = [f"{inside}/g{k}" for k in range(len(self.sim.object_specs[inside].geoms))]
+            return goals, c["centre"], names
+        if at is not None:
+            x, y = float(at[0]), float(at[1])
+            tab, h = self._surface_at(x, y, table)
+            for a in yaws:
+                goals.append(_trans(x, y, h + 0.002) @ _rot_z(a))
+            return goals, np.array([x, y, h + spec.size[2] / 2]), [f"{tab}/top"]
+        raise OracleFailure("place_plan", name, "say where: on=, inside= or at=")
+
+    def _surface_at(self, x: float, y: float, table: str | None = None) -> tuple[str, float]:
+        for t in self.tables().values():
+            if table is not None and t["name"] != table:
+                continue
+            for s in t["surfaces"]:
+                c, sz, yaw = np.asarray(s["centre"]), s["size"], s["yaw"]
+                d = S.rot2(yaw).T @ (np.array([x, y]) - c)
+                if abs(d[0]) <= sz[0] / 2 and abs(d[1]) <= sz[1] / 2:
+                    return t["name"], float(s["height"])
+        raise OracleFailure("place_plan", None, f"({x:.2f}, {y:.2f}) is on no table surface")
+
+    def free_spots(self, table: str, name: str, near_xy=None, step_m: float = 0.04, gap_m: float = 0.03) -> list:
+        """(x, y) on ``table`` where ``name``'s footprint keeps ``gap_m`` from every other object and
+        4 cm from the edge, nearest ``near_xy`` first."""
+        t = self.tables()[table]
+        s = t["surfaces"][0]
+        spec = self.sim.object_specs[name]
+        r = float(np.max(np.hypot(spec.footprint[:, 0], spec.footprint[:, 1])))
+        others = [S.place_polygon(self.sim.object_specs[o["name"]].footprint, o["T_map_obj"][0, 3],
+                                  o["T_map_obj"][1, 3], _yaw(o["T_map_obj"]))
+                  for o in self.objects().values() if o["name"] != name]
+        hx, hy = s["size"][0] / 2 - r - 0.04, s["size"][1] / 2 - r - 0.04
+        out = []
+        R, c = S.rot2(s["yaw"]), np.asarray(s["centre"], float)
+        for lx in np.arange(-hx, hx + 1e-9, step_m):
+            for ly in np.arange(-hy, hy + 1e-9, step_m):
+                p = c + R @ [lx, ly]
+                P = S.place_polygon(spec.footprint, p[0], p[1], 0.0)
+                if min((S.convex_gap(P, Q) for Q in others), default=1.0) >= gap_m:
+                    out.append(p)
+        if near_xy is not None:
+            out.sort(key=lambda p: float(np.linalg.norm(p - np.asarray(near_xy)[:2])))
+        return out
+
+    def _place_solutions(self, goals, base_pose=None, max_results: int = 1, detailed=()):
+        """IK-feasible (pre-place, place) joint pairs for the candidate object poses."""
+        pl = self.planner
+        self._mirror(base_pose, detailed=detailed)
+        T_am = self._T_arm_map(base_pose)
+        q_seed = self.sim.arm_q()
+        out = []
+        for T_map_obj in goals:
+            poses = G.place_tcp_poses(T_am @ T_map_obj, self.held.grasp, approach_m=0.08)
+            try:
+                q_pre = self._timed(pl.ik, poses["preplace"], q_seed=q_seed)
+                with contextlib.ExitStack() as st:
+                    for n in detailed:
+                        st.enter_context(pl.allowing(self.held.name, [f"{n}/g{k}" for k in
+                                                                      range(len(self.sim.object_specs[n].geoms))]))
+                    q_pl = self._timed(pl.ik, poses["place"], q_seed=q_pre, restarts=0)
+            except (UnreachablePose, IKError):
+                continue
+            if np.abs(q_pl - q_pre).max() > 0.6:
+                continue
+            out.append((float(np.linalg.norm(q_pre - q_seed)), T_map_obj, poses, q_pre, q_pl))
+            if len(out) >= max_results:
+                break
+        return sorted(out, key=lambda s: s[0])
+
+    def place(self, name: str | None = None, on: str | None = None, inside: str | None = None, at=None,
+              table: str | None = None) -> dict:
+        """Put the held object down: ``on`` another object's top, ``inside`` a container, or ``at``
+        (x, y) on a table. Returns the object's ground truth after it came to rest."""
+        if self.held is None or (name is not None and name != self.held.name):
+            raise OracleFailure("place", name, "not holding it")
+        name = self.held.name
+        goals, point, touch = self._place_goals(name, on, inside, at, table)
+        detailed = (inside,) if inside else ()
+        pl = self.planner
+        self.navigate_to_reach(point, lambda p: bool(self._place_solutions(goals, p, 1, detailed)), name)
+        sols = self._place_solutions(goals, None, 6, detailed)
+        if not sols:
+            raise OracleFailure("place_plan", name, "no reachable placement from the base pose")
+        upright = self.sim.object_specs[name].interior is not None
+        errors, plan = [], None
+        touch_all = list(touch) + ([n for n in pl.objects() if inside and n.startswith(inside + "/")])
+        for _, T_map_obj, poses, q_pre, q_pl in sols:
+            try:
+                to_pre = self._plan_to(self.sim.arm_q(), q_goal=q_pre, upright=upright, speed=0.15, what=name,
+                                       stage="place_plan")
+                with contextlib.ExitStack() as st:
+                    for n in touch_all:
+                        st.enter_context(pl.allowing(name, [n]))
+                    down = self._cartesian(q_pre, poses["place"], speed=0.06, what=name, stage="place_plan")
+            except OracleFailure as err:
+                errors.append(err.reason)
+                continue
+            plan = (T_map_obj, poses, to_pre, down)
+            break
+        if plan is None:
+            raise OracleFailure("place_plan", name, " | ".join(errors[:3]))
+        T_map_obj, poses, to_pre, down = plan
+        self._log("place", f"{name}: {'on ' + on if on else 'inside ' + inside if inside else f'at {at}'}")
+        self._execute(to_pre, allowed=(name,))
+        if not self._holding(name):
+            self._abort_hold()
+            raise OracleFailure("carry", name, "dropped on the way to the place pose")
+        self._execute(down, allowed=(name, *(touch or ())))
+        self._gripper(min(self.held.grasp.width_m + 0.01, geometry.GRIPPER_MAX_WIDTH_M))
+        q = self.sim.arm_q()
+        pl.detach(q)
+        grasp = self.held.grasp
+        self.held = None
+        pl.finger_width_m = min(self.sim.gripper_width(), geometry.GRIPPER_MAX_WIDTH_M)
+        T_retreat = pl.fk(q) @ _trans(0.0, 0.0, -grasp.pregrasp_m)
+        try:
+            with pl.allowing(name):
+                up = self._cartesian(q, T_retreat, speed=0.1, what=name, stage="release")
+            self._execute(up)
+        except OracleFailure:
+            up = _trans(0.0, 0.0, 0.06) @ pl.fk(q)  # straight up instead
+            with pl.allowing(name):
+                self._execute(self._cartesian(q, up, speed=0.1, what=name, stage="release"))
+        self._settle()
+        self._home(name)
+        return self.objects()[name]
+
+    # ---- judging from the simulator state --------------------------------------------------------
+    def is_on(self, a: str, b: str, tol_z: float = 0.015) -> bool:
+        objs = self.objects()
+        Ta, Tb = objs[a]["T_map_obj"], objs[b]["T_map_obj"]
+        p = np.linalg.solve(Tb, Ta[:, 3])[:3]
+        sb = objs[b]["size"]
+        cx = self.sim.object_specs[b].params.get("bbox_centre_x", 0.0)
+        inside_xy = abs(p[0] - cx) < sb[0] / 2 and abs(p[1]) < sb[1] / 2
+        return bool(inside_xy and abs(p[2] - sb[2]) < tol_z and Ta[2, 2] > 0.95 and Tb[2, 2] > 0.95)
+
+    def is_inside(self, a: str, container: str) -> bool:
+        objs = self.objects()
+        Tc = objs[container]["T_map_obj"]
+        p = np.linalg.solve(Tc, np.r_[objs[a]["T_map_obj"][:3, 3] + [0, 0, 0.005], 1.0])[:3]
+        return bool(self.sim.object_specs[container].interior.contains(p[None])[0] and Tc[2, 2] > 0.95)
+
+    # ---- composite skills ------------------------------------------------------------------------------
+    def pick_place(self, obj: str, target: str) -> dict:
+        """'Move the A to the B': into B when it is a container, else on top of it."""
+        self.pick(obj)
+        if self.sim.object_specs[target].interior is not None:
+            self.place(obj, inside=target)
+            ok = self.is_inside(obj, target)
+        else:
+            self.place(obj, on=target)
+            ok = self.is_on(obj, target)
+        return {"success": ok}
+
+    def stack(self, a: str, b: str) -> dict:
+        """Put ``a`` on top of ``b``."""
+        self.pick(a)
+        self.place(a, on=b)
+        return {"success": self.is_on(a, b)}
+
+    def _pour_frames(self, T_obj_tcp: np.ndarray) -> list[np.ndarray]:
+        """Two object frames (turned about the bottle's axis, which is symmetric) whose y axis is the
+        horizontal part of the hand's approach axis: tilting about it rolls the wrist, and the grip
+        holds the bottle by friction across the pads, not by torsion."""
+        a = T_obj_tcp[:3, 2]
+        psi = math.atan2(a[1], a[0]) - math.pi / 2
+        return [np.linalg.inv(_rot_z(p)) @ T_obj_tcp for p in (psi, psi + math.pi)]
+
+    def _pour_plans(self, cup: str, base_pose=None, max_results: int = 1, tilt_deg: float = 120.0):
+        pl = self.planner
+        objs = self.objects()
+        self._mirror(base_pose)
+        T_am = self._T_arm_map(base_pose)
+        T_arm_cup = T_am @ objs[cup]["T_map_obj"]
+        held_size = tuple(self.sim.object_specs[self.held.name].size)  # the body: clearance over the rim
+        cup_size = objs[cup]["size"]
+        if self.sim.object_specs[cup].category == "mug":
+            cup_size = (cup_size[1], cup_size[1], cup_size[2])
+        q_seed = self.sim.arm_q()
+        out = []
+        p_cup = T_arm_cup[:3, 3]
+        face = math.atan2(-p_cup[1], -p_cup[0]) - _yaw(T_arm_cup)  # the cup side facing the arm (cup frame)
+        for T_o_tcp in self._pour_frames(self.held.grasp.T_obj_tcp):
+            for d in (0, 30, -30, 60, -60, 90, -90, 120, -120):
+                side = face + math.radians(d)
+                seq = G.pour_poses(T_arm_cup, cup_size, held_size, T_o_tcp, tilt_deg=tilt_deg, steps=7,
+                                   side_yaw=side, clearance_m=0.02, inset_m=0.015, return_upright=False)
+                try:
+                    q0 = self._timed(pl.ik, seq[0], q_seed=q_seed)
+                    W = [q0]
+                    for T in seq[1:]:
+                        path = self._timed(pl.plan_cartesian, W[-1], T, step_m=0.005, rot_step_rad=0.03,
+                                           max_jump_rad=0.3)
+                        W.extend(path.waypoints[1:])
+                except (UnreachablePose, IKError, PlanningFailed):
+                    continue
+                W = np.array(W)
+                # plan_cartesian checks contact only: keep the hand and the bottle clear of the cup, for
+                # the servos' lag under the bottle's weight
+                if min(self._timed(pl.min_distance, q) for q in W[::3]) < 0.012:
+                    continue
+                out.append((float(np.linalg.norm(q0 - q_seed)), seq, W))
+                if len(out) >= max_results:
+                    return out
+        return sorted(out, key=lambda s: s[0])
+
+    def pour(self, bottle: str, cup: str, tilt_deg: float = 120.0, hold_s: float = 3.0) -> dict:
+        """Pick the bottle, tilt it over the cup (``pour_poses``), bring it upright and put it down on
+        the cup's table. Success: more than ``POUR_SUCCESS_ML`` ml in the cup."""
+        objs = self.objects()
+        if self.sim.object_specs[bottle].interior is None or self.sim.object_specs[cup].interior is None:
+            raise OracleFailure("pour", bottle, f"{bottle!r} and {cup!r} must both be containers")
+        self.pick(bottle, purpose="pour")
+        self.navigate_to_reach(objs[cup]["centre"], lambda p: bool(self._pour_plans(cup, p, 1, tilt_deg)), bottle)
+        plans = self._pour_plans(cup, None, 3, tilt_deg)
+        if not plans:
+            raise OracleFailure("pour", bottle, "no reachable pouring sequence over the cup from the base pose")
+        pl = self.planner
+        errors, chosen = [], None
+        for _, seq, W in plans:
+            try:
+                to_first = self._plan_to(self.sim.arm_q(), q_goal=W[0], upright=True, speed=0.15, what=bottle,
+                                         stage="pour")
+                tilt = self._timed(pl.time_parameterize, W, velocity_scaling=0.25, max_tcp_speed_mps=0.1)
+            except (OracleFailure, PlanningFailed) as err:
+                errors.append(getattr(err, "reason", str(err)))
+                continue
+            chosen = (to_first, tilt, W)
+            break
+        if chosen is None:
+            raise OracleFailure("pour", bottle, " | ".join(errors[:3]))
+        to_first, tilt, W = chosen
+        self._log("pour", f"{bottle} -> {cup}: tilt to {tilt_deg:.0f} deg")
+        self._execute(to_first, allowed=(bottle,))
+        self._execute(tilt, hold_steps=int(hold_s / self.sim.control_period_s), allowed=(bottle,))
+        back = self._timed(pl.time_parameterize, W[::-1], velocity_scaling=0.4, max_tcp_speed_mps=0.15)
+        self._execute(back, allowed=(bottle,))
+        self._settle()
+        poured = self.sim.liquid_in(cup)
+        if not self._holding(bottle):
+            self._abort_hold()
+            return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": False}
+        self._log("pour", f"{poured:.0f} ml in {cup}")
+        tab = self.objects()[cup]["table"]
+        p_arm = geometry.T_map_arm(self.sim.base_pose())[:2, 3]
+        spots = self.free_spots(tab, bottle, near_xy=p_arm + 0.45 * np.array(
+            [math.cos(self.sim.base_pose()[2]), math.sin(self.sim.base_pose()[2])]))
+        put_down = False
+        for xy in spots[:6]:
+            try:
+                self.place(bottle, at=xy, table=tab)
+                put_down = True
+                break
+            except OracleFailure as err:
+                if err.stage != "place_plan" and err.stage != "navigate":
+                    raise
+        if not put_down:
+            raise OracleFailure("place_plan", bottle, f"no free reachable spot on {tab} to put the bottle down")
+        poured = self.sim.liquid_in(cup)
+        return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": put_down}
+
+    def tidy_up(self, table: str, into: str = "basket", categories=SMALL_CATEGORIES) -> dict:
+        """Every object of ``categories`` on ``table`` into (or onto) the receptacle ``into``."""
+        todo = [n for n, o in self.objects().items() if o["table"] == table and o["category"] in categories
+                and n != into]
+        if not todo:
+            raise OracleFailure("tidy_up", table, f"nothing of {categories} on {table}")
+        container = self.sim.object_specs[into].interior is not None
+        done = []
+        failure = None
+        for n in todo:
+            try:
+                self.pick(n)
+                if container:
+                    self.place(n, inside=into)
+                else:
+                    self.place(n, on=into)
+            except OracleFailure as err:
+                failure = err
+                break
+            done.append(n)
+        inside = [n for n in todo if (self.is_inside(n, into) if container else self.is_on(n, into))]
+        out = {"success": len(inside) == len(todo), "objects": todo, "inside": inside}
+        if failure is not None:
+            failure.result = out
+            raise failure
+        return out
+
+    # ---- tasks --------------------------------------------------------------------------------------
+    def run(self, task: dict) -> dict:
+        """Run one task dict: ``{"kind": "pick_place" | "stack" | "pour", "object": A, "target": B}``
+        or ``{"kind": "tidy_up", "table": T, "into": basket}``. Returns success (judged from the
+        simulator state), time_s (simulated), wall_s, stage (None, or where it failed) and message."""
+        kind = task.get("kind")
+        t0, w0 = self.sim.time_s, time.perf_counter()
+        self.events.clear()
+        out = {"task": dict(task), "kind": kind, "success": False, "stage": None, "message": ""}
+        try:
+            if kind == "pick_place":
+                out.update(self.pick_place(task["object"], task["target"]))
+            elif kind == "stack":
+                out.update(self.stack(task["object"], task["target"]))
+            elif kind == "pour":
+                out.update(self.pour(task["object"], task["target"]))
+            elif kind == "tidy_up":
+                out.update(self.tidy_up(task["table"], task.get("into", "basket")))
+            else:
+                raise ValueError(f"unknown task kind {kind!r}: use one of {TASK_KINDS}")
+            if not out["success"]:
+                out["stage"] = "verify"
+                out["message"] = "the motions ran but the simulator state does not meet the goal"
+        except OracleFailure as err:
+            out.update(err.result or {})
+            out["success"] = False
+            out["stage"], out["message"] = err.stage, str(err)
+        finally:
+            self.sim.set_base_velocity(0.0, 0.0)
+        if self.held is not None:
+            self._abort_hold()
+        out["time_s"] = self.sim.time_s - t0
+        out["wall_s"] = time.perf_counter() - w0
+        out["max_track_err_rad"] = self.stats.max_track_err_rad
+        return out
+
+
+def fits_inside(spec, container_spec, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> bool:
+    """Whether ``spec``'s footprint at (x, y, yaw) of the container frame lies inside the container's
+    interior at its floor (a few mm of margin)."""
+    it = container_spec.interior
+    P = S.place_polygon(spec.footprint, x, y, yaw)
+    if it.kind == "box":
+        m = 0.008
+        return bool(np.all(np.abs(P[:, 0]) <= it.dims[0] - m) and np.all(np.abs(P[:, 1]) <= it.dims[1] - m))
+    return bool(np.all(np.hypot(P[:, 0], P[:, 1]) <= float(it.profile[0][1]) - 0.004))
+
+
+def sample_tasks(sim, rng: np.random.Generator, kind: str, n: int = 1) -> list[dict]:
+    """Up to ``n`` distinct valid cross-subscene tasks of ``kind`` for the sim's current episode: the
+    object and its target are on different tables (tidy_up: the basket is not on the table cleared).
+    Raises ``ValueError`` when the episode allows none."""
+    objs = {o["name"]: o for o in sim.ground_truth_objects()}
+    specs = sim.object_specs
+    cands = []
+    if kind == "pick_place":
+        for a, oa in objs.items():
+            if oa["category"] not in PICKABLE_CATEGORIES:
+                continue
+            for b, ob in objs.items():
+                if ob["category"] in RECEPTACLES and ob["table"] and oa["table"] and ob["table"] != oa["table"]:
+                    if any(fits_inside(specs[a], specs[b], 0.0, 0.0, k * math.pi / 4) for k in range(4)):
+                        cands.append({"kind": kind, "object": a, "target": b})
+    elif kind == "stack":
+        cubes = [n for n, o in objs.items() if o["category"] == "cube"]
+        cands = [{"kind": kind, "object": a, "target": b} for a in cubes for b in cubes
+                 if a != b and objs[a]["table"] != objs[b]["table"]]
+    elif kind == "pour":
+        bottles = [n for n, o in objs.items() if o["category"] == "bottle"]
+        cands = [{"kind": kind, "object": a, "target": b} for a in bottles for b, o in objs.items()
+                 if o["category"] in POUR_TARGETS and o["table"] != objs[a]["table"]]
+    elif kind == "tidy_up":
+        baskets = [n for n, o in objs.items() if o["category"] == "basket"]
+        tables = sorted({o["table"] for o in objs.values() if o["table"]})
+        cands = [{"kind": kind, "table": t, "into": b} for b in baskets for t in tables if t != objs[b]["table"]
+                 and any(o["table"] == t and o["category"] in SMALL_CATEGORIES for o in objs.values())]
+    else:
+        raise ValueError(f"unknown task kind {kind!r}: use one of {TASK_KINDS}")
+    if not cands:
+        raise ValueError(f"no valid cross-table {kind} task in episode {sim.episode_seed}")
+    idx = rng.permutation(len(cands))[:n]
+    return [cands[i] for i in idx]

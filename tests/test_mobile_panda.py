@@ -375,9 +375,20 @@ def test_real_robot_against_fake_slamware_server():
         assert be.read().goal_status == "reached"
         assert obs["base_x.pos"] == pytest.approx(0.5, abs=1e-3) and obs["base_y.pos"] == pytest.approx(0.2, abs=1e-3)
         assert fake.request_count("POST", "/api/core/motion/v1/actions") == 1
+        fake.fail_next_action = "blocked by an obstacle"
+        act["base_goal_x.pos"] = 0.0
+        robot.send_action(act)
+        deadline = time.monotonic() + 5.0
+        while be.read().goal_status == "moving" and time.monotonic() < deadline:
+            time.sleep(0.02)
+        with pytest.raises(NavigationGoalFailed, match="blocked by an obstacle"):
+            robot.send_action(act)
+        assert calls.stopped == 1
+        be.panda.start_controller(be.ctrl)  # the operator restarts
+        be._goal_status = "idle"
         fake.refuse_actions = 503
         act["base_goal_x.pos"] = -0.5
         with pytest.raises(MobilePandaFault, match="/api/core/motion/v1/actions"):
             robot.send_action(act)
-        assert calls.stopped == 1  # the arm controller was stopped
+        assert calls.stopped == 2  # the arm controller was stopped
         robot.disconnect()

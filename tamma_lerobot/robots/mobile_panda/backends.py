@@ -47,6 +47,7 @@ def wrap_angle(a: float) -> float:
 
 class MobileBackend:
     kind = "abstract"
+    goal_failure = ""  # why the last navigation goal failed, when it did
 
     def connect(self) -> None: ...
     def disconnect(self) -> None: ...
@@ -305,6 +306,8 @@ class RealMobileBackend(MobileBackend):
             status = self._client.action_status(self._action_id)
             if status.done:
                 self._goal_status = "reached" if status.succeeded else "failed"
+                self.goal_failure = "" if status.succeeded else (
+                    f"Slamware action {self._action_id} ended with result {status.result}: {status.reason or 'no reason given'}")
         return MobileState(np.asarray(st.q, float), np.asarray(st.dq, float), np.asarray(st.tau_J, float),
                            float(g.width), np.array([x, y, yaw]), np.asarray(self._last_base, float),
                            self._goal_status)

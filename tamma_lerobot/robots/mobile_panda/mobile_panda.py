@@ -244,6 +244,11 @@ class TammaMobilePanda(Robot):
             present = self.backend.read()
         except Exception as err:
             raise self._fault(f"mobile Panda ({self.backend.kind})", err) from err
+        if present.goal_status == "failed":
+            self._safe_stop()
+            raise NavigationGoalFailed(f"{self}: the base did not reach its navigation goal "
+                                       f"({self.backend.goal_failure or 'failed'}); the robot was stopped. Clear the "
+                                       "way or choose a reachable goal, then rerun")
         q = clip_arm_action(np.array([values[f"{j}.pos"] for j in ARM_JOINTS]), present.q,
                             self.config.max_relative_target, self.period_s)
         g = float(np.clip(values["gripper.pos"], 0.0, geometry.GRIPPER_MAX_WIDTH_M))

@@ -21,7 +21,6 @@ import platform
 import resource
 import statistics
 import time
-from pathlib import Path
 
 import torch
 

@@ -320,7 +320,7 @@ def validate_dp3_zarr(zarr_path: str | Path) -> Dp3ZarrLayout:
             f"frame counts disagree: {ENDS_KEY}[-1] = {n_frames} but "
             + ", ".join(f"{k} has {n}" for k, n in wrong.items())
             + (f" ({', '.join(agree)} agree)" if agree else "")
-            + f": every data/* array needs one row per frame; trim or rebuild the arrays (or episode_ends) so they match"
+            + ": every data/* array needs one row per frame; trim or rebuild the arrays (or episode_ends) so they match"
         )
     return Dp3ZarrLayout(path=path, zarr_format=int(group.metadata.zarr_format), arrays=arrays,
                          episode_ends=ends, skipped=skipped)

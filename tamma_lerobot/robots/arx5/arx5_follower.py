@@ -27,6 +27,7 @@ from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnected
 
 from tamma_lerobot import rig as rigs
 from tamma_lerobot.cameras.info import publish_camera_info
+from tamma_lerobot.cameras.robot_cameras import camera_features, disconnect_cameras, read_cameras
 from tamma_lerobot.robots.arx5.backends import (
     Arx5Backend,
     Arx5SetupError,
@@ -100,19 +101,9 @@ class TammaArx5Follower(Robot):
             ft.update({f"{m}.effort": float for m in self.config.motor_names})
         return ft
 
-    @property
-    def _cameras_ft(self) -> dict[str, tuple]:
-        ft: dict[str, tuple] = {}
-        for name, cfg in self.config.cameras.items():
-            if getattr(cfg, "use_rgb", True):
-                ft[name] = (cfg.height, cfg.width, 3)
-            if getattr(cfg, "use_depth", False):
-                ft[f"{name}_depth"] = (cfg.height, cfg.width, 1)
-        return ft
-
     @cached_property
     def observation_features(self) -> dict:
-        return {**self._state_ft, **self._cameras_ft}
+        return {**self._state_ft, **camera_features(self.config.cameras)}
 
     @cached_property
     def action_features(self) -> dict:
@@ -188,15 +179,7 @@ class TammaArx5Follower(Robot):
             obs.update({f"{m}.effort": float(v) for m, v in zip(self.config.motor_names, effort, strict=True)})
         rigs.publish(self.config.rig, "follower_effort",
                      {f"{m}.effort": float(v) for m, v in zip(self.config.motor_names, effort, strict=True)})
-        for name, cam in self.cameras.items():
-            cfg = self.config.cameras[name]
-            try:
-                if getattr(cfg, "use_rgb", True):
-                    obs[name] = cam.read_latest()
-                if getattr(cfg, "use_depth", False):
-                    obs[f"{name}_depth"] = cam.read_latest_depth()
-            except Exception as err:
-                raise self._fault(f"camera {name!r} ({type(cam).__name__})", err) from err
+        read_cameras(self.cameras, self.config.cameras, obs, self._fault)
         return obs
 
     def send_action(self, action: dict) -> dict:
@@ -240,12 +223,7 @@ class TammaArx5Follower(Robot):
         if not self._connected:
             raise DeviceNotConnectedError(f"{self} is not connected")
         try:
-            for cam in self.cameras.values():
-                if cam.is_connected:
-                    try:
-                        cam.disconnect()
-                    except Exception:  # noqa: BLE001
-                        logger.exception("%s: camera disconnect failed", self)
+            disconnect_cameras(self.cameras, self)
         finally:
             try:
                 self.backend.disconnect()  # ends in damping

@@ -37,6 +37,7 @@ from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnected
 
 from tamma_lerobot import rig as rigs
 from tamma_lerobot.cameras.info import publish_camera_info
+from tamma_lerobot.cameras.robot_cameras import camera_features, disconnect_cameras, read_cameras
 from tamma_lerobot.robots.mobile_panda import geometry
 from tamma_lerobot.robots.mobile_panda.assets import ARM_JOINTS, ARM_Q_HIGH, ARM_Q_LOW, ARM_QD_MAX
 from tamma_lerobot.robots.mobile_panda.backends import (
@@ -133,11 +134,7 @@ class TammaMobilePanda(Robot):
             ft.update({f"{m}.vel": float for m in ARM_JOINTS})
             ft.update({f"{k}.vel": float for k in BASE_VEL_KEYS})
         ft.update({k: float for k in self._cam_pose_names})
-        for name, cfg in self.config.cameras.items():
-            if getattr(cfg, "use_rgb", True):
-                ft[name] = (cfg.height, cfg.width, 3)
-            if getattr(cfg, "use_depth", False):
-                ft[f"{name}_depth"] = (cfg.height, cfg.width, 1)
+        ft.update(camera_features(self.config.cameras))
         return ft
 
     @cached_property
@@ -216,15 +213,7 @@ class TammaMobilePanda(Robot):
             obs.update({f"{j}.vel": float(v) for j, v in zip(ARM_JOINTS, st.qd, strict=True)})
             obs.update({f"{k}.vel": float(v) for k, v in zip(BASE_VEL_KEYS, st.base_vel, strict=True)})
         obs.update({k: float(v) for k, v in zip(self._cam_pose_names, matrix_to_pose7(T_map_cam), strict=True)})
-        for name, cam in self.cameras.items():
-            cfg = self.config.cameras[name]
-            try:
-                if getattr(cfg, "use_rgb", True):
-                    obs[name] = cam.read_latest()
-                if getattr(cfg, "use_depth", False):
-                    obs[f"{name}_depth"] = cam.read_latest_depth()
-            except Exception as err:
-                raise self._fault(f"camera {name!r} ({type(cam).__name__})", err) from err
+        read_cameras(self.cameras, self.config.cameras, obs, self._fault)
         self._last_state = st
         return obs
 
@@ -287,12 +276,7 @@ class TammaMobilePanda(Robot):
             raise DeviceNotConnectedError(f"{self} is not connected")
         self._safe_stop()
         try:
-            for cam in self.cameras.values():
-                if cam.is_connected:
-                    try:
-                        cam.disconnect()
-                    except Exception:  # noqa: BLE001
-                        logger.exception("%s: camera disconnect failed", self)
+            disconnect_cameras(self.cameras, self)
         finally:
             try:
                 self.backend.disconnect()

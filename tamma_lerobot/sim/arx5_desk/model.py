@@ -165,7 +165,7 @@ def arm_defaults_xml() -> str:
 def arm_body_xml(params: ArmParams | None = None) -> str:
     """The arm's kinematic tree (body elements) to put inside ``<worldbody>``."""
     p = params or ArmParams()
-    out = [f'<body name="base_link" pos="0 0 0" gravcomp="1">', _inertial("base_link")]
+    out = ['<body name="base_link" pos="0 0 0" gravcomp="1">', _inertial("base_link")]
     out += [_geom(k, a, name=a.get("name")) for k, a in LINK_GEOMS["base_link"]]
     depth = 1
     for i, (jname, _parent, child, xyz, rpy, axis) in enumerate(URDF_JOINTS):

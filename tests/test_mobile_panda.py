@@ -141,6 +141,21 @@ def test_arm_action_clipped_to_limits_step_and_velocity():
     assert q[3] == pytest.approx(ARM_Q_HIGH[3])
 
 
+def test_tcp_speed_capped_at_the_papers_0_2_mps():
+    from tamma_lerobot.robots.mobile_panda.mobile_panda import limit_tcp_step
+
+    kin = PandaKinematics()
+    q0 = np.asarray(READY_Q, float)
+    q1 = q0 + np.array([0.2, 0.2, 0.0, 0.2, 0.0, 0.0, 0.0])
+    assert np.linalg.norm(kin.T_arm(q1, "panda_hand_tcp")[:3, 3] - kin.T_arm(q0, "panda_hand_tcp")[:3, 3]) > 0.05
+    q = limit_tcp_step(kin, q0, q1, 0.02)
+    step = np.linalg.norm(kin.T_arm(q, "panda_hand_tcp")[:3, 3] - kin.T_arm(q0, "panda_hand_tcp")[:3, 3])
+    assert 0.015 < step <= 0.02
+    d = (q - q0) / np.linalg.norm(q - q0)
+    assert np.allclose(d, (q1 - q0) / np.linalg.norm(q1 - q0))  # same direction in joint space
+    np.testing.assert_array_equal(limit_tcp_step(kin, q0, q0 + 1e-4, 0.02), q0 + 1e-4)  # small steps pass
+
+
 def test_base_velocity_caps_and_fence():
     v, w, fenced = clip_base_velocity(3.0, -5.0, np.zeros(3), None)
     assert (v, w, fenced) == (geometry.BASE_MAX_LIN_MPS, -geometry.BASE_MAX_ANG_RPS, False)

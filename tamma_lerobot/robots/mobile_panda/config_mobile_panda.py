@@ -33,7 +33,8 @@ class TammaMobilePandaConfig(RobotConfig):
             ``base_goal_yaw.pos`` in the map frame: the base navigates there by itself; a new goal
             replaces the old one).
         max_relative_target: largest change of an arm joint target per action (rad); the joint
-            velocity limits of the URDF times the control period also apply.
+            velocity limits of the URDF times the control period also apply, and
+            ``max_tcp_speed_mps`` (0.2 m/s, the seed paper's Cartesian speed) caps the TCP's motion.
         fence: base workspace ``[x_min, y_min, x_max, y_max]`` in the map frame (m); commands that
             would leave it are refused (velocity set to zero, goals rejected). ``None``: the sim room's
             walls, no fence on hardware (set one).
@@ -57,6 +58,7 @@ class TammaMobilePandaConfig(RobotConfig):
     backend: str = "sim"
     base_action: str = "velocity"
     max_relative_target: float | None = 0.2
+    max_tcp_speed_mps: float | None = 0.2
     max_gripper_step_m: float | None = 0.04
     observe_velocity: bool = False
     fence: list[float] | None = None

@@ -17,7 +17,8 @@ is a set of posed RGB-D views; the intrinsics go to ``meta/cameras.json``.
 
 Safety on every action, before anything reaches a backend: finite values only; arm targets clipped to
 the URDF's joint limits, to ``max_relative_target`` and to the joint velocity limits over one control
-period; the gripper to [0, 0.08] m and ``max_gripper_step_m``; base velocities to 1 m/s and 1 rad/s;
+period, and the joint step shrunk so that the TCP moves at most 0.2 m/s (the seed paper's
+Cartesian speed); the gripper to [0, 0.08] m and ``max_gripper_step_m``; base velocities to 1 m/s and 1 rad/s;
 a base that would leave the ``fence`` is stopped and goals outside it are refused. Any exception
 while reading or commanding stops the base and holds the arm, then re-raises one line naming the
 device. ``disconnect`` always ends in a safe stop.
@@ -54,7 +55,7 @@ from tamma_lerobot.robots.mobile_panda.config_mobile_panda import (
     CAM_POSE_KEYS,
     TammaMobilePandaConfig,
 )
-from tamma_lerobot.robots.mobile_panda.kinematics import load_hand_eye, matrix_to_pose7
+from tamma_lerobot.robots.mobile_panda.kinematics import PandaKinematics, load_hand_eye, matrix_to_pose7
 
 logger = logging.getLogger(__name__)
 
@@ -70,6 +71,19 @@ def clip_arm_action(target: np.ndarray, present: np.ndarray, max_step: float | N
     if max_step is not None:
         step = np.minimum(step, max_step)
     return np.clip(target, present - step, present + step)
+
+
+def limit_tcp_step(kin, present: np.ndarray, target: np.ndarray, max_step_m: float) -> np.ndarray:
+    """Shrink the joint step so that the TCP moves at most ``max_step_m`` (the seed paper's 0.2 m/s
+    Cartesian speed times the control period); the direction in joint space is kept."""
+    p0 = kin.T_arm(present, "panda_hand_tcp")[:3, 3]
+    q = np.asarray(target, float)
+    for _ in range(3):  # FK is not linear: a few shrinking passes
+        d = float(np.linalg.norm(kin.T_arm(q, "panda_hand_tcp")[:3, 3] - p0))
+        if d <= max_step_m:
+            break
+        q = present + (q - present) * (max_step_m / d) * 0.999
+    return q
 
 
 def clip_base_velocity(v: float, w: float, pose: np.ndarray, fence: list[float] | None,
@@ -107,6 +121,7 @@ class TammaMobilePanda(Robot):
                              f"{list(self.cameras)}: name the camera on the hand")
         self.backend = backend if backend is not None else self._make_backend(config)
         self.period_s = 1.0 / config.control_hz
+        self._kin = PandaKinematics()
         self._connected = False
         self._fenced_warned = False
         self.fence = config.fence
@@ -240,6 +255,8 @@ class TammaMobilePanda(Robot):
                                        "way or choose a reachable goal, then rerun")
         q = clip_arm_action(np.array([values[f"{j}.pos"] for j in ARM_JOINTS]), present.q,
                             self.config.max_relative_target, self.period_s)
+        if self.config.max_tcp_speed_mps is not None:
+            q = limit_tcp_step(self._kin, present.q, q, self.config.max_tcp_speed_mps * self.period_s)
         g = float(np.clip(values["gripper.pos"], 0.0, geometry.GRIPPER_MAX_WIDTH_M))
         if self.config.max_gripper_step_m is not None:
             g = float(np.clip(g, present.gripper - self.config.max_gripper_step_m,

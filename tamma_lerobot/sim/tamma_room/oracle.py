@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -56,7 +57,14 @@ PICKABLE_CATEGORIES = ("cube", "sponge", "toy", "cup", "mug")  # objects of pick
 RECEPTACLES = ("basket", "bowl", "plate")  # targets of pick_place tasks (the object goes inside)
 POUR_TARGETS = ("cup", "mug")
 POUR_SUCCESS_ML = 150.0
+# a placed object is let go this high above its support: the grasp is known to a few mm (objects
+# slide in the fingers), and pressing it down would push it into (or through) a thin support
+PLACE_CLEARANCE_M = 0.006
 READY_Q = np.array(assets.READY_Q, float)
+# base limits (m/s^2, rad/s^2, m/s, rad/s): the simulated base changes its velocity at once, so the
+# oracle ramps the commands, gently while it carries something held by friction only
+_FREE_ACC = (2.0, 4.0, geometry.BASE_MAX_LIN_MPS, geometry.BASE_MAX_ANG_RPS)
+_CARRY_ACC = (0.6, 1.5, 0.5, 1.0)
 
 
 class OracleFailure(RuntimeError):
@@ -117,13 +125,14 @@ class OracleTaskRunner:
 
     def __init__(self, sim, planner: PandaPlanner | None = None, *, standoffs_m=(0.55, 0.65, 0.75, 0.85),
                  carry_max_lin_mps: float = 0.5, max_grasps: int = 4, plan_timeout_s: float = 4.0,
-                 scene_radius_m: float = 1.4, verbose: bool = False):
+                 scene_radius_m: float = 1.4, max_base_candidates: int = 8, verbose: bool = False):
         self.sim = sim
         self.planner = planner if planner is not None else PandaPlanner()
         self.standoffs_m = tuple(standoffs_m)
         self.carry_max_lin = float(carry_max_lin_mps)
         self.max_grasps, self.plan_timeout_s = int(max_grasps), float(plan_timeout_s)
         self.scene_radius_m = float(scene_radius_m)
+        self.max_base_candidates = int(max_base_candidates)  # extra base poses tried beside the target
         self.verbose = verbose
         self.held: Held | None = None
         self.stats = _Stats()
@@ -151,8 +160,8 @@ class OracleTaskRunner:
 
             shapes = [sh for sh in self.sim.collision_world() if not sh["dynamic"]]
             h = S.ROOM_HALF_M
-            self._grid = occupancy_from_points(shape_points(shapes, spacing=0.025), resolution=0.05, z_min=0.05,
-                                               z_max=1.9, bounds=(-h, -h, h, h))
+            self._grid = occupancy_from_points(shape_points(shapes, spacing=0.025), resolution=0.05,
+                                               z_min=0.05, z_max=1.9, bounds=(-h, -h, h, h))
             self._grid_key = key
         return self._grid
 
@@ -202,10 +211,13 @@ class OracleTaskRunner:
     # ---- navigation ----------------------------------------------------------------------------------
     def _drive(self, path, goal_yaw: float, max_lin: float, timeout_s: float = 90.0, what=None) -> None:
         grid = self.base_map()
-        f = WaypointFollower(path, grid, goal_yaw=goal_yaw, max_lin_mps=max_lin)
-        dt = self.sim.control_period_s
+        # tight goal tolerances: the arm checks were made at the goal pose itself
         carrying = self.held is not None
-        dv_max, dw_max = (0.6 if carrying else 2.0) * dt, (1.5 if carrying else 4.0) * dt  # accel limits
+        lin_acc, ang_acc, lin_max, ang_max = _CARRY_ACC if carrying else _FREE_ACC
+        f = WaypointFollower(path, grid, goal_yaw=goal_yaw, max_lin_mps=min(max_lin, lin_max),
+                             max_ang_rps=ang_max, pos_tol_m=0.02, yaw_tol_rad=0.02)
+        dt = self.sim.control_period_s
+        dv_max, dw_max = lin_acc * dt, ang_acc * dt  # acceleration limits
         v0 = w0 = 0.0
         t_end = self.sim.time_s + timeout_s
         try:
@@ -218,39 +230,56 @@ class OracleTaskRunner:
                 v0, w0 = self.sim.set_base_velocity(v, w)
                 self._step()
                 if self.sim.time_s > t_end:
-                    raise OracleFailure("navigate", what, f"the base did not reach its goal in {timeout_s:.0f} s")
+                    raise OracleFailure("navigate", what,
+                                        f"the base did not reach its goal in {timeout_s:.0f} s")
         except NavigationError as err:
             raise OracleFailure("navigate", what, str(err)) from err
         finally:
             self.sim.set_base_velocity(0.0, 0.0)
         self._step()
 
-    def navigate_to_reach(self, point_xyz, feasible=None, what: str | None = None) -> tuple[float, float, float]:
+    def navigate_to_reach(self, point_xyz, feasible=None, what: str | None = None, avoid=()
+                          ) -> tuple[float, float, float]:
         """Drive the base to a pose from which the arm reaches ``point_xyz`` (map). ``feasible(pose)``
         (optional) vets each candidate pose (e.g. a grasp exists there); the first feasible one of the
-        standoff rings ``standoffs_m`` (nearest first) wins. Returns the reached base pose."""
+        standoff rings ``standoffs_m`` (nearest first) wins; poses within 5 cm of one in ``avoid``
+        are skipped. Returns the reached base pose."""
         point = np.asarray(point_xyz, float)
         pose = self.sim.base_pose()
-        if feasible is not None and float(np.hypot(*(point[:2] - pose[:2]))) < 1.0 and feasible(pose):
+
+        def avoided(p) -> bool:
+            return any(float(np.hypot(p[0] - a[0], p[1] - a[1])) < 0.05 for a in avoid)
+
+        if (feasible is not None and not avoided(pose) and float(np.hypot(*(point[:2] - pose[:2]))) < 1.0
+                and feasible(pose)):
             self._log("navigate", f"{what}: already in reach at {np.round(pose, 2).tolist()}")
             return pose
         grid = self.base_map()
         tried, seen, goal = [], [], None
-        for hi in self.standoffs_m:
+        # choose_base_goal returns the candidate nearest the start in each standoff ring; rings around
+        # points beside the target give other sides of it to try
+        aims = [(hi, np.zeros(3)) for hi in self.standoffs_m] + [
+            (hi, np.array([dx, dy, 0.0])) for hi in self.standoffs_m[1:3]
+            for dx, dy in ((0.15, 0), (-0.15, 0), (0, 0.15), (0, -0.15))][:self.max_base_candidates]
+        for hi, off in aims:
             try:
-                cand = choose_base_goal(grid, point, pose, reach_m=1.0, standoff_m=(0.30, hi))
+                cand = choose_base_goal(grid, point + off, pose, reach_m=1.0, standoff_m=(0.30, hi))
             except NavigationError as err:
-                tried.append(f"standoff <= {hi:.2f} m: {err}")
+                if not off.any():
+                    tried.append(f"standoff <= {hi:.2f} m: {err}")
                 continue
-            if any(np.allclose(cand[:2], c[:2], atol=1e-6) for c in seen):
+            if any(np.allclose(cand[:2], c[:2], atol=1e-6) for c in seen) or avoided(cand):
                 continue
             seen.append(cand)
             if feasible is None or feasible(cand):
                 goal = cand
                 break
-            tried.append(f"pose {np.round(cand, 2).tolist()} (standoff <= {hi:.2f} m) fails the arm check")
+            tried.append(f"pose {np.round(cand, 2).tolist()} fails the arm check")
         if goal is None:
-            raise OracleFailure("navigate", what, "no base pose from which the arm can do it: " + "; ".join(tried))
+            err = OracleFailure("navigate", what,
+                                "no base pose from which the arm can do it: " + "; ".join(tried))
+            err.arm_check = bool(seen)  # the base could get there: the arm could not do it from there
+            raise err
         try:
             path = simplify_path(plan_path(grid, pose[:2], goal[:2]), grid)
         except NavigationError as err:
@@ -258,6 +287,27 @@ class OracleTaskRunner:
         self._log("navigate", f"{what}: to {np.round(goal, 2).tolist()} ({path.length_m:.2f} m)")
         self._drive(path, goal[2], self.carry_max_lin if self.held else geometry.BASE_MAX_LIN_MPS, what=what)
         return self.sim.base_pose()
+
+    def _reach(self, point, solve, n: int, what: str, stage: str, message: str, tries: int = 3):
+        """Drive where ``solve(base_pose, 1)`` finds an arm solution, then ``solve(None, n)`` from the
+        pose reached (the held object re-measured first). The base stops within 2 cm of the goal; when
+        that is enough to lose the solution, another base pose is tried."""
+        avoid = []
+        for _ in range(tries):
+            try:
+                self.navigate_to_reach(point, lambda p: bool(solve(p, 1)), what, avoid=avoid)
+            except OracleFailure as err:
+                if getattr(err, "arm_check", False):  # an arm failure: name it by its stage
+                    raise OracleFailure(stage, what, f"{message} from any base pose: {err.reason}") from err
+                raise
+            if self.held is not None:
+                self._remeasure_hold()
+            sols = solve(None, n)
+            if sols:
+                return sols
+            avoid.append(self.sim.base_pose())
+            self._log(stage, f"{what}: nothing plannable from the pose reached, trying another")
+        raise OracleFailure(stage, what, f"{message} from the base poses reached")
 
     # ---- the planner's mirror of the scene ---------------------------------------------------------
     def _T_arm_map(self, base_pose=None) -> np.ndarray:
@@ -280,7 +330,8 @@ class OracleTaskRunner:
                 continue
             T = T_am @ sh["T"]
             ext = float(np.linalg.norm(sh["size"])) if sh["type"] == "box" else float(sum(sh["size"]))
-            if sh["owner"] != "wall" and np.linalg.norm(sh["T"][:2, 3] - p_arm[:2]) - ext / 2 > self.scene_radius_m:
+            far = np.linalg.norm(sh["T"][:2, 3] - p_arm[:2]) - ext / 2 > self.scene_radius_m
+            if owner != "wall" and far:
                 continue
             if sh["type"] == "box":
                 pl.add_box(sh["name"], sh["size"], T)
@@ -305,6 +356,10 @@ class OracleTaskRunner:
             return fn(*a, **kw)
         finally:
             self.stats.plan_wall_s += time.perf_counter() - t0
+
+    def _has_liquid(self, name: str) -> bool:
+        """A container with liquid in it (kept upright while it moves)."""
+        return self.sim.object_specs[name].interior is not None and self.sim.liquid_in(name) > 0.0
 
     def _tilt_ok(self, W: np.ndarray, max_tilt_rad: float) -> bool:
         if self.held is None:
@@ -379,7 +434,14 @@ class OracleTaskRunner:
             return
         self._mirror()
         self.planner.finger_width_m = min(self.sim.gripper_width(), geometry.GRIPPER_MAX_WIDTH_M)
-        traj = self._plan_to(q, q_goal=READY_Q, what=what, stage="home")
+        try:
+            traj = self._plan_to(q, q_goal=READY_Q, what=what, stage="home")
+        except OracleFailure:
+            # boxed in near the table (the RRT start tree cannot grow): up first, then home
+            T_up = _trans(0.0, 0.0, 0.10) @ self.planner.fk(q)
+            up = self._cartesian(q, T_up, speed=0.1, what=what, stage="home")
+            self._execute(up)
+            traj = self._plan_to(self.sim.arm_q(), q_goal=READY_Q, what=what, stage="home")
         self._execute(traj)
 
     # ---- grasp candidates ---------------------------------------------------------------------------
@@ -394,7 +456,20 @@ class OracleTaskRunner:
             if purpose == "pour":  # a level grip on the body: tilting it then only rolls the wrist
                 cands = [g for g in cands if g.name.startswith("bottle/body") and g.name.endswith("pitch=0")]
             return cands
-        return G.grasps(cat, size)
+        if cat == "toy" and spec.params.get("kind") == "duck":
+            # the toy primitive pinches at half height, above the duck's round body: squeezed, the
+            # body slips out downwards within seconds. Pinch the body at its widest instead (it still
+            # creeps out of the pads after ~25 s: see robots/mobile_panda/sim_world.md)
+            body = max((g for g in spec.geoms if g.type == "sphere"), key=lambda g: g.size[0])
+            return G._across_box("toy/duck-body", size[0], 2 * body.size[0], body.pos[2])
+        cands = G.grasps(cat, size)
+        if purpose == "deep":
+            # into a deep container (the basket): a hand beside the object cannot go below the rim,
+            # and an object dropped from there can pass through the basket's 6 mm floor in the
+            # simulator; from above, the hand stays over the object and it goes down to the floor
+            top = [g for g in cands if g.T_obj_tcp[2, 2] < -0.9]
+            cands = top or cands
+        return cands
 
     def _rank(self, name: str, base_pose=None, max_results: int = 1, purpose: str = "place"):
         o = self.objects()[name]
@@ -406,7 +481,9 @@ class OracleTaskRunner:
 
     # ---- skills ----------------------------------------------------------------------------------------
     def pick(self, name: str, purpose: str = "place") -> Held:
-        """Drive to ``name``, grasp it physically, lift it and bring it to the carry pose."""
+        """Drive to ``name``, grasp it physically, lift it and bring it to the carry pose. ``purpose``
+        narrows the grasps: "pour" (a level grip on a bottle's body), "deep" (from above, to put it
+        into a deep container), "place" (any)."""
         if self.held is not None:
             raise OracleFailure("pick", name, f"already holding {self.held.name!r}")
         objs = self.objects()
@@ -414,11 +491,8 @@ class OracleTaskRunner:
             raise OracleFailure("pick", name, f"no such object (have {sorted(objs)})")
         o = objs[name]
         self._home(name)
-        self.navigate_to_reach(o["centre"], lambda p: bool(self._rank(name, p, 1, purpose)), name)
-        o = self.objects()[name]
-        ranked = self._rank(name, None, self.max_grasps, purpose)
-        if not ranked:
-            raise OracleFailure("grasp_plan", name, "no reachable, collision-free grasp from the base pose")
+        ranked = self._reach(o["centre"], lambda p, n: self._rank(name, p, n, purpose), self.max_grasps, name,
+                             "grasp_plan", "no reachable, collision-free grasp")
         pl = self.planner
         q0 = self.sim.arm_q()
         chosen, errors = None, []
@@ -427,7 +501,8 @@ class OracleTaskRunner:
             try:
                 to_pre = self._plan_to(q0, q_goal=r.q_pregrasp, what=name, stage="grasp_plan")
                 with pl.allowing(name):
-                    approach = self._cartesian(r.q_pregrasp, r.T_arm_tcp, speed=0.08, what=name, stage="grasp_plan")
+                    approach = self._cartesian(r.q_pregrasp, r.T_arm_tcp, speed=0.08, what=name,
+                                               stage="grasp_plan")
             except OracleFailure as err:
                 errors.append(f"{r.grasp.name}: {err.reason}")
                 continue
@@ -442,9 +517,10 @@ class OracleTaskRunner:
         self._execute(approach, allowed=(name,))
         z0 = float(self.objects()[name]["T_map_obj"][2, 3])
         width = self._gripper(0.0)
-        if width < max(0.004, 0.4 * r.grasp.object_width_m):
+        if width < max(0.0025, 0.4 * r.grasp.object_width_m):  # a 4 mm cup wall squeezes to ~3.7 mm
             self._gripper(geometry.GRIPPER_MAX_WIDTH_M)
-            raise OracleFailure("grasp", name, f"the fingers closed to {width * 1000:.1f} mm: nothing between them")
+            raise OracleFailure("grasp", name,
+                                f"the fingers closed to {width * 1000:.1f} mm: nothing between them")
         o = self.objects()[name]
         T_map_tcp = self.sim.T_map_tcp()
         T_tcp_obj = np.linalg.solve(T_map_tcp, o["T_map_obj"])
@@ -461,8 +537,8 @@ class OracleTaskRunner:
             self._execute(lift, allowed=(name,))
             dz = float(self.objects()[name]["T_map_obj"][2, 3]) - z0
             if dz < 0.5 * r.grasp.lift_m:
-                raise OracleFailure("lift", name, f"the object rose {dz * 100:.1f} cm of {r.grasp.lift_m * 100:.0f} cm: "
-                                    "it slipped out of the fingers")
+                raise OracleFailure("lift", name, f"the object rose {dz * 100:.1f} cm of "
+                                    f"{r.grasp.lift_m * 100:.0f} cm: it slipped out of the fingers")
             for s in support:
                 pl.disallow(name, s)
             self._to_carry(name)
@@ -471,6 +547,26 @@ class OracleTaskRunner:
             raise
         self._log("pick", f"{name}: held, width {width * 1000:.1f} mm")
         return self.held
+
+    def _remeasure_hold(self) -> None:
+        """Read the held object's pose in the hand again from ground truth (it can slide a little
+        in the fingers while the base drives) and update the grasp and the planner's attached shape."""
+        h = self.held
+        o = self.objects()[h.name]
+        T_tcp_obj = np.linalg.solve(self.sim.T_map_tcp(), o["T_map_obj"])
+        slip = float(np.linalg.norm(T_tcp_obj[:3, 3] - h.T_tcp_obj[:3, 3]))
+        if slip < 1e-3:
+            return
+        if slip > 0.02 or self.sim.gripper_width() < 0.004:
+            self._abort_hold()
+            raise OracleFailure("carry", h.name,
+                                f"dropped: it is {slip * 100:.0f} cm from where the grasp held it")
+        self._log("hold", f"{h.name} moved {slip * 1000:.0f} mm in the hand: grasp re-measured")
+        h.T_tcp_obj = T_tcp_obj
+        h.grasp = dataclasses.replace(h.grasp, T_obj_tcp=np.linalg.inv(T_tcp_obj))
+        shape, T_obj_shape = G.object_shape(o["category"], o["size"])
+        self.planner.detach()
+        self.planner.attach(h.name, T_tcp_obj @ T_obj_shape, shape)
 
     def _abort_hold(self) -> None:
         self.sim.set_gripper(geometry.GRIPPER_MAX_WIDTH_M)
@@ -485,15 +581,16 @@ class OracleTaskRunner:
         return float(np.linalg.norm(T[:3, 3] - self.held.T_tcp_obj[:3, 3])) < tol_m
 
     def _to_carry(self, name: str) -> None:
-        """Pull the held object back over the base, upright, its bottom 0.5 m above the arm mount."""
+        """Pull the held object back toward the base, upright, its bottom 0.55 m above the arm mount
+        (0.95 m above the floor: clear of the tables and what stands on them)."""
         pl = self.planner
         q = self.sim.arm_q()
         T_arm_tcp = pl.fk(q)
         T_arm_obj = T_arm_tcp @ self.held.T_tcp_obj
         az = math.atan2(T_arm_obj[1, 3], T_arm_obj[0, 3])
-        upright = self.sim.object_specs[name].interior is not None
+        upright = self._has_liquid(name)
         errors = []
-        for rad, z in ((0.40, 0.50), (0.35, 0.50), (0.45, 0.45), (0.30, 0.55), (0.50, 0.45)):
+        for rad, z in ((0.40, 0.55), (0.35, 0.55), (0.45, 0.50), (0.30, 0.60), (0.50, 0.45)):
             T_goal_obj = T_arm_obj.copy()
             T_goal_obj[:3, 3] = (rad * math.cos(az), rad * math.sin(az), max(z, T_arm_obj[2, 3]))
             T_goal = T_goal_obj @ self.held.grasp.T_obj_tcp
@@ -504,7 +601,8 @@ class OracleTaskRunner:
                 continue
             self._execute(traj, allowed=(name,))
             if not self._holding(name):
-                raise OracleFailure("carry", name, "the object slipped in the hand on the way to the carry pose")
+                raise OracleFailure("carry", name,
+                                    "the object slipped in the hand on the way to the carry pose")
             return
         raise OracleFailure("carry", name, "no carry pose: " + " | ".join(errors[:2]))
 
@@ -516,7 +614,8 @@ class OracleTaskRunner:
     def _fits_inside(self, obj: str, container: str, x: float, y: float, yaw: float) -> bool:
         return fits_inside(self.sim.object_specs[obj], self.sim.object_specs[container], x, y, yaw)
 
-    def _place_goals(self, name: str, on=None, inside=None, at=None, table=None) -> tuple[list, np.ndarray, list]:
+    def _place_goals(self, name: str, on=None, inside=None, at=None, table=None
+                     ) -> tuple[list, np.ndarray, list]:
         """Candidate object poses (map) for the placement, the point to drive to and the planner names
         the held object may touch at the end of its descent."""
         objs = self.objects()
@@ -528,7 +627,7 @@ class OracleTaskRunner:
                 raise OracleFailure("place_plan", name, f"no target {on!r}")
             t = objs[on]
             for a in yaws:
-                goals.append(t["T_map_obj"] @ G.place_on_top(t["size"], a, clearance_m=0.003))
+                goals.append(t["T_map_obj"] @ G.place_on_top(t["size"], a, clearance_m=PLACE_CLEARANCE_M))
             return goals, t["centre"] + [0, 0, t["size"][2] / 2], [on]
         if inside is not None:
             if inside not in objs or self.sim.object_specs[inside].interior is None:
@@ -536,6 +635,14 @@ class OracleTaskRunner:
             c = objs[inside]
             Tc = c["T_map_obj"]
             floor = self._interior_floor(inside)
+            # on the floor where the planner lets the hand in; else released with the hand (its body
+            # is 20 cm wide along the closing axis) above the rim, and the object drops the last cm
+            hx, hy, back = G.HAND_HALF_THICKNESS_M, 0.105, G.PALM_BEHIND_TCP_M
+            corners = np.array([[x, y, z, 1.0] for x in (-hx, hx) for y in (-hy, hy)
+                                for z in (-back, -back - 0.06)])
+            hand_low = float((corners @ self.held.grasp.T_obj_tcp.T)[:, 2].min())
+            z_low = floor + 2 * PLACE_CLEARANCE_M  # a thin floor (the basket's 6 mm): never press on it
+            z_high = max(z_low, self.sim.object_specs[inside].size[2] + 0.01 - hand_low)
             # other objects already inside: keep the footprint away from theirs
             others = []
             for n2, o2 in objs.items():
@@ -544,11 +651,12 @@ class OracleTaskRunner:
                 p = np.linalg.solve(Tc, np.r_[o2["T_map_obj"][:3, 3] + [0, 0, 0.005], 1.0])[:3]
                 if self.sim.object_specs[inside].interior.contains(p[None])[0]:
                     Tl = np.linalg.solve(Tc, o2["T_map_obj"])
-                    others.append(S.place_polygon(self.sim.object_specs[n2].footprint, Tl[0, 3], Tl[1, 3], _yaw(Tl)))
+                    fp = self.sim.object_specs[n2].footprint
+                    others.append(S.place_polygon(fp, Tl[0, 3], Tl[1, 3], _yaw(Tl)))
             it = self.sim.object_specs[inside].interior
             span = (it.dims[0], it.dims[1]) if it.kind == "box" else (it.profile[0][1], it.profile[0][1])
-            cells = [(0.0, 0.0)] + [(fx * span[0] * 0.5, fy * span[1] * 0.5) for fx in (-1, 0, 1) for fy in (-1, 0, 1)
-                                    if (fx, fy) != (0, 0)]
+            cells = [(0.0, 0.0)] + [(fx * span[0] * 0.5, fy * span[1] * 0.5) for fx in (-1, -0.5, 0, 0.5, 1)
+                                    for fy in (-1, 0, 1) if (fx, fy) != (0, 0)]
             scored = []
             for x, y in cells:
                 for a in yaws:
@@ -558,9 +666,13 @@ class OracleTaskRunner:
                     gap = min((S.convex_gap(P, Q) for Q in others), default=1.0)
                     if gap < 0.01:
                         continue
-                    scored.append((-min(gap, 0.05), math.hypot(x, y), Tc @ _trans(x, y, floor + 0.004) @ _rot_z(a)))
-            scored.sort(key=lambda s: (s[0], s[1]))
-            goals = [s[2] for s in scored]
+                    # roomy spots first; in a box (the basket) the corners first, so that later objects
+                    # still find room; in a round container the middle
+                    pack = -(abs(x) / span[0] + abs(y) / span[1]) if it.kind == "box" else math.hypot(x, y)
+                    for z in sorted({z_low, z_high}):
+                        scored.append((z, -min(gap, 0.03), round(pack, 6), Tc @ _trans(x, y, z) @ _rot_z(a)))
+            scored.sort(key=lambda s: s[:3])
+            goals = [s[3] for s in scored]
             if not goals:
                 raise OracleFailure("place_plan", name, f"{name!r} does not fit inside {inside!r}")
             names = [f"{inside}/g{k}" for k in range(len(self.sim.object_specs[inside].geoms))]
@@ -569,7 +681,7 @@ class OracleTaskRunner:
             x, y = float(at[0]), float(at[1])
             tab, h = self._surface_at(x, y, table)
             for a in yaws:
-                goals.append(_trans(x, y, h + 0.002) @ _rot_z(a))
+                goals.append(_trans(x, y, h + PLACE_CLEARANCE_M) @ _rot_z(a))
             return goals, np.array([x, y, h + spec.size[2] / 2]), [f"{tab}/top"]
         raise OracleFailure("place_plan", name, "say where: on=, inside= or at=")
 
@@ -584,7 +696,8 @@ class OracleTaskRunner:
                     return t["name"], float(s["height"])
         raise OracleFailure("place_plan", None, f"({x:.2f}, {y:.2f}) is on no table surface")
 
-    def free_spots(self, table: str, name: str, near_xy=None, step_m: float = 0.04, gap_m: float = 0.03) -> list:
+    def free_spots(self, table: str, name: str, near_xy=None, step_m: float = 0.04,
+                   gap_m: float = 0.03) -> list:
         """(x, y) on ``table`` where ``name``'s footprint keeps ``gap_m`` from every other object and
         4 cm from the edge, nearest ``near_xy`` first."""
         t = self.tables()[table]
@@ -607,6 +720,10 @@ class OracleTaskRunner:
             out.sort(key=lambda p: float(np.linalg.norm(p - np.asarray(near_xy)[:2])))
         return out
 
+    def _release_width(self) -> float:
+        """Opening that lets go of the held object without reaching far out (neighbours, walls)."""
+        return min(self.held.width_m + 0.015, geometry.GRIPPER_MAX_WIDTH_M)
+
     def _place_solutions(self, goals, base_pose=None, max_results: int = 1, detailed=()):
         """IK-feasible (pre-place, place) joint pairs for the candidate object poses."""
         pl = self.planner
@@ -620,13 +737,20 @@ class OracleTaskRunner:
                 q_pre = self._timed(pl.ik, poses["preplace"], q_seed=q_seed)
                 with contextlib.ExitStack() as st:
                     for n in detailed:
-                        st.enter_context(pl.allowing(self.held.name, [f"{n}/g{k}" for k in
-                                                                      range(len(self.sim.object_specs[n].geoms))]))
+                        geoms = [f"{n}/g{k}" for k in range(len(self.sim.object_specs[n].geoms))]
+                        st.enter_context(pl.allowing(self.held.name, geoms))
                     q_pl = self._timed(pl.ik, poses["place"], q_seed=q_pre, restarts=0)
             except (UnreachablePose, IKError):
                 continue
             if np.abs(q_pl - q_pre).max() > 0.6:
                 continue
+            w0 = pl.finger_width_m
+            pl.finger_width_m = self._release_width()  # the fingers open a little there
+            try:
+                if pl.in_collision(q_pl):
+                    continue
+            finally:
+                pl.finger_width_m = w0
             out.append((float(np.linalg.norm(q_pre - q_seed)), T_map_obj, poses, q_pre, q_pl))
             if len(out) >= max_results:
                 break
@@ -639,20 +763,26 @@ class OracleTaskRunner:
         if self.held is None or (name is not None and name != self.held.name):
             raise OracleFailure("place", name, "not holding it")
         name = self.held.name
+        self._remeasure_hold()
         goals, point, touch = self._place_goals(name, on, inside, at, table)
         detailed = (inside,) if inside else ()
         pl = self.planner
-        self.navigate_to_reach(point, lambda p: bool(self._place_solutions(goals, p, 1, detailed)), name)
-        sols = self._place_solutions(goals, None, 6, detailed)
-        if not sols:
-            raise OracleFailure("place_plan", name, "no reachable placement from the base pose")
-        upright = self.sim.object_specs[name].interior is not None
+        sols = self._reach(point, lambda p, n: self._place_solutions(goals, p, n, detailed), 6, name,
+                           "place_plan", "no reachable placement")
+        upright = self._has_liquid(name)
         errors, plan = [], None
         touch_all = list(touch) + ([n for n in pl.objects() if inside and n.startswith(inside + "/")])
         for _, T_map_obj, poses, q_pre, q_pl in sols:
             try:
-                to_pre = self._plan_to(self.sim.arm_q(), q_goal=q_pre, upright=upright, speed=0.15, what=name,
-                                       stage="place_plan")
+                try:
+                    to_pre = self._plan_to(self.sim.arm_q(), q_goal=q_pre, upright=upright, speed=0.15,
+                                           what=name, stage="place_plan")
+                except OracleFailure:
+                    if not upright or self.sim.liquid_in(name) > 60.0:
+                        raise
+                    # a few beads left (after pouring): tipping them out beats not putting it down
+                    to_pre = self._plan_to(self.sim.arm_q(), q_goal=q_pre, speed=0.15, what=name,
+                                           stage="place_plan")
                 with contextlib.ExitStack() as st:
                     for n in touch_all:
                         st.enter_context(pl.allowing(name, [n]))
@@ -671,7 +801,7 @@ class OracleTaskRunner:
             self._abort_hold()
             raise OracleFailure("carry", name, "dropped on the way to the place pose")
         self._execute(down, allowed=(name, *(touch or ())))
-        self._gripper(min(self.held.grasp.width_m + 0.01, geometry.GRIPPER_MAX_WIDTH_M))
+        self._gripper(self._release_width())
         q = self.sim.arm_q()
         pl.detach(q)
         grasp = self.held.grasp
@@ -707,9 +837,13 @@ class OracleTaskRunner:
         return bool(self.sim.object_specs[container].interior.contains(p[None])[0] and Tc[2, 2] > 0.95)
 
     # ---- composite skills ------------------------------------------------------------------------------
+    def _pick_purpose(self, container: str | None) -> str:
+        spec = self.sim.object_specs.get(container) if container else None
+        return "deep" if spec is not None and spec.interior is not None and spec.size[2] > 0.08 else "place"
+
     def pick_place(self, obj: str, target: str) -> dict:
         """'Move the A to the B': into B when it is a container, else on top of it."""
-        self.pick(obj)
+        self.pick(obj, purpose=self._pick_purpose(target))
         if self.sim.object_specs[target].interior is not None:
             self.place(obj, inside=target)
             ok = self.is_inside(obj, target)
@@ -732,7 +866,25 @@ class OracleTaskRunner:
         psi = math.atan2(a[1], a[0]) - math.pi / 2
         return [np.linalg.inv(_rot_z(p)) @ T_obj_tcp for p in (psi, psi + math.pi)]
 
-    def _pour_plans(self, cup: str, base_pose=None, max_results: int = 1, tilt_deg: float = 120.0):
+    def _chain(self, q0, poses, step_m: float = 0.005) -> np.ndarray:
+        """Joint waypoints through TCP ``poses`` by straight Cartesian lines from ``q0``."""
+        W = [np.asarray(q0, float)]
+        for T in poses:
+            W.extend(self._timed(self.planner.plan_cartesian, W[-1], T, step_m=step_m, rot_step_rad=0.03,
+                                 max_jump_rad=0.3).waypoints[1:])
+        return np.array(W)
+
+    def _clear_of(self, W: np.ndarray, margin_m: float) -> bool:
+        """plan_cartesian checks for contact only: keep a margin for the servos' lag under the load."""
+        return min(self._timed(self.planner.min_distance, q) for q in W[::3]) >= margin_m
+
+    def _pour_plans(self, cup: str, base_pose=None, max_results: int = 1, tilt_deg: float = 140.0):
+        """Pouring motions over ``cup`` from ``base_pose``: [(cost, W_up, W_pour)], two joint paths
+        through ``pour_poses`` sequences. The lip pivots over the cup's near rim. Up to 90 deg of tilt
+        (nothing runs out yet) it pivots high, where the hand's palm, as wide as the pour direction is
+        long, clears the cup beside the bottle; then the tilted bottle comes down until its lip is just
+        above the rim (the beads leave the neck at ~0.5 m/s: from higher they fly over the cup) and
+        tilts on to ``tilt_deg``."""
         pl = self.planner
         objs = self.objects()
         self._mirror(base_pose)
@@ -746,61 +898,73 @@ class OracleTaskRunner:
         out = []
         p_cup = T_arm_cup[:3, 3]
         face = math.atan2(-p_cup[1], -p_cup[0]) - _yaw(T_arm_cup)  # the cup side facing the arm (cup frame)
+        tilts_low = np.linspace(90.0, tilt_deg, max(2, round((tilt_deg - 90.0) / 9.0)) + 1)
         for T_o_tcp in self._pour_frames(self.held.grasp.T_obj_tcp):
-            for d in (0, 30, -30, 60, -60, 90, -90, 120, -120):
+            for d in (0, 45, -45, 90, -90, 135, -135, 180):
                 side = face + math.radians(d)
-                seq = G.pour_poses(T_arm_cup, cup_size, held_size, T_o_tcp, tilt_deg=tilt_deg, steps=7,
-                                   side_yaw=side, clearance_m=0.02, inset_m=0.015, return_upright=False)
+                at = functools.partial(self._pour_pose_at, T_arm_cup, cup_size, held_size, T_o_tcp, side)
                 try:
-                    q0 = self._timed(pl.ik, seq[0], q_seed=q_seed)
-                    W = [q0]
-                    for T in seq[1:]:
-                        path = self._timed(pl.plan_cartesian, W[-1], T, step_m=0.005, rot_step_rad=0.03,
-                                           max_jump_rad=0.3)
-                        W.extend(path.waypoints[1:])
+                    high = G.pour_poses(T_arm_cup, cup_size, held_size, T_o_tcp, tilt_deg=90.0, steps=7,
+                                        side_yaw=side, clearance_m=0.11, inset_m=0.0, return_upright=False)
+                    q0 = self._timed(pl.ik, high[0], q_seed=q_seed)
+                    W_up = self._chain(q0, high[1:])
+                    if not self._clear_of(W_up, 0.015):
+                        continue
                 except (UnreachablePose, IKError, PlanningFailed):
                     continue
-                W = np.array(W)
-                # plan_cartesian checks contact only: keep the hand and the bottle clear of the cup, for
-                # the servos' lag under the bottle's weight
-                if min(self._timed(pl.min_distance, q) for q in W[::3]) < 0.012:
-                    continue
-                out.append((float(np.linalg.norm(q0 - q_seed)), seq, W))
+                for lo in (0.01, 0.02, 0.035):
+                    try:
+                        W_down = self._chain(W_up[-1], [at(lo, 90.0)])
+                        W_pour = self._chain(W_down[-1], [at(lo, th) for th in tilts_low[1:]])
+                    except (UnreachablePose, IKError, PlanningFailed):
+                        continue
+                    if not (self._clear_of(W_down, 0.01) and self._clear_of(W_pour, 0.01)):
+                        continue
+                    cost = float(np.linalg.norm(q0 - q_seed))
+                    out.append((cost, np.concatenate([W_up, W_down[1:]]), W_pour))
+                    break
                 if len(out) >= max_results:
                     return out
         return sorted(out, key=lambda s: s[0])
 
-    def pour(self, bottle: str, cup: str, tilt_deg: float = 120.0, hold_s: float = 3.0) -> dict:
+    @staticmethod
+    def _pour_pose_at(T_arm_cup, cup_size, held_size, T_o_tcp, side, clearance, tilt_deg) -> np.ndarray:
+        """The ``pour_poses`` TCP pose at one tilt (its last pose for a sequence ending there)."""
+        return G.pour_poses(T_arm_cup, cup_size, held_size, T_o_tcp, tilt_deg=float(tilt_deg), steps=2,
+                            side_yaw=side, clearance_m=clearance, inset_m=0.0, return_upright=False)[-1]
+
+    def pour(self, bottle: str, cup: str, tilt_deg: float = 140.0, hold_s: float = 3.0) -> dict:
         """Pick the bottle, tilt it over the cup (``pour_poses``), bring it upright and put it down on
         the cup's table. Success: more than ``POUR_SUCCESS_ML`` ml in the cup."""
         objs = self.objects()
         if self.sim.object_specs[bottle].interior is None or self.sim.object_specs[cup].interior is None:
             raise OracleFailure("pour", bottle, f"{bottle!r} and {cup!r} must both be containers")
         self.pick(bottle, purpose="pour")
-        self.navigate_to_reach(objs[cup]["centre"], lambda p: bool(self._pour_plans(cup, p, 1, tilt_deg)), bottle)
-        plans = self._pour_plans(cup, None, 3, tilt_deg)
-        if not plans:
-            raise OracleFailure("pour", bottle, "no reachable pouring sequence over the cup from the base pose")
-        pl = self.planner
+        plans = self._reach(objs[cup]["centre"], lambda p, n: self._pour_plans(cup, p, n, tilt_deg), 3,
+                            bottle, "pour", "no reachable pouring sequence over the cup")
         errors, chosen = [], None
-        for _, seq, W in plans:
+        for _, W_up, W_pour in plans:
             try:
-                to_first = self._plan_to(self.sim.arm_q(), q_goal=W[0], upright=True, speed=0.15, what=bottle,
-                                         stage="pour")
-                tilt = self._timed(pl.time_parameterize, W, velocity_scaling=0.25, max_tcp_speed_mps=0.1)
-            except (OracleFailure, PlanningFailed) as err:
-                errors.append(getattr(err, "reason", str(err)))
+                to_first = self._plan_to(self.sim.arm_q(), q_goal=W_up[0], upright=True, speed=0.15,
+                                         what=bottle, stage="pour")
+            except OracleFailure as err:
+                errors.append(err.reason)
                 continue
-            chosen = (to_first, tilt, W)
+            chosen = (to_first, W_up, W_pour)
             break
         if chosen is None:
             raise OracleFailure("pour", bottle, " | ".join(errors[:3]))
-        to_first, tilt, W = chosen
+        to_first, W_up, W_pour = chosen
+        tp = self.planner.time_parameterize
         self._log("pour", f"{bottle} -> {cup}: tilt to {tilt_deg:.0f} deg")
         self._execute(to_first, allowed=(bottle,))
-        self._execute(tilt, hold_steps=int(hold_s / self.sim.control_period_s), allowed=(bottle,))
-        back = self._timed(pl.time_parameterize, W[::-1], velocity_scaling=0.4, max_tcp_speed_mps=0.15)
-        self._execute(back, allowed=(bottle,))
+        self._execute(self._timed(tp, W_up, velocity_scaling=0.3, max_tcp_speed_mps=0.1), allowed=(bottle,))
+        self._execute(self._timed(tp, W_pour, velocity_scaling=0.1, max_tcp_speed_mps=0.05),
+                      hold_steps=int(hold_s / self.sim.control_period_s), allowed=(bottle,))
+        self._execute(self._timed(tp, W_pour[::-1], velocity_scaling=0.3, max_tcp_speed_mps=0.1),
+                      allowed=(bottle,))
+        self._execute(self._timed(tp, W_up[::-1], velocity_scaling=0.4, max_tcp_speed_mps=0.15),
+                      allowed=(bottle,))
         self._settle()
         poured = self.sim.liquid_in(cup)
         if not self._holding(bottle):
@@ -808,9 +972,9 @@ class OracleTaskRunner:
             return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": False}
         self._log("pour", f"{poured:.0f} ml in {cup}")
         tab = self.objects()[cup]["table"]
-        p_arm = geometry.T_map_arm(self.sim.base_pose())[:2, 3]
-        spots = self.free_spots(tab, bottle, near_xy=p_arm + 0.45 * np.array(
-            [math.cos(self.sim.base_pose()[2]), math.sin(self.sim.base_pose()[2])]))
+        x, y, yaw = self.sim.base_pose()
+        p_arm = geometry.T_map_arm((x, y, yaw))[:2, 3]
+        spots = self.free_spots(tab, bottle, near_xy=p_arm + 0.45 * np.array([math.cos(yaw), math.sin(yaw)]))
         put_down = False
         for xy in spots[:6]:
             try:
@@ -818,10 +982,12 @@ class OracleTaskRunner:
                 put_down = True
                 break
             except OracleFailure as err:
-                if err.stage != "place_plan" and err.stage != "navigate":
+                if err.stage not in ("place_plan", "navigate"):
                     raise
+                self._log("place_plan", f"{bottle} at {np.round(xy, 2).tolist()}: {err.reason}")
         if not put_down:
-            raise OracleFailure("place_plan", bottle, f"no free reachable spot on {tab} to put the bottle down")
+            raise OracleFailure("place_plan", bottle,
+                                f"no free reachable spot on {tab} to put the bottle down")
         poured = self.sim.liquid_in(cup)
         return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": put_down}
 
@@ -836,7 +1002,7 @@ class OracleTaskRunner:
         failure = None
         for n in todo:
             try:
-                self.pick(n)
+                self.pick(n, purpose=self._pick_purpose(into))
                 if container:
                     self.place(n, inside=into)
                 else:
@@ -912,8 +1078,9 @@ def sample_tasks(sim, rng: np.random.Generator, kind: str, n: int = 1) -> list[d
             if oa["category"] not in PICKABLE_CATEGORIES:
                 continue
             for b, ob in objs.items():
-                if ob["category"] in RECEPTACLES and ob["table"] and oa["table"] and ob["table"] != oa["table"]:
-                    if any(fits_inside(specs[a], specs[b], 0.0, 0.0, k * math.pi / 4) for k in range(4)):
+                cross = ob["table"] and oa["table"] and ob["table"] != oa["table"]
+                if ob["category"] in RECEPTACLES and cross and any(
+                        fits_inside(specs[a], specs[b], 0.0, 0.0, k * math.pi / 4) for k in range(4)):
                         cands.append({"kind": kind, "object": a, "target": b})
     elif kind == "stack":
         cubes = [n for n, o in objs.items() if o["category"] == "cube"]
@@ -926,7 +1093,8 @@ def sample_tasks(sim, rng: np.random.Generator, kind: str, n: int = 1) -> list[d
     elif kind == "tidy_up":
         baskets = [n for n, o in objs.items() if o["category"] == "basket"]
         tables = sorted({o["table"] for o in objs.values() if o["table"]})
-        cands = [{"kind": kind, "table": t, "into": b} for b in baskets for t in tables if t != objs[b]["table"]
+        cands = [{"kind": kind, "table": t, "into": b} for b in baskets for t in tables
+                 if t != objs[b]["table"]
                  and any(o["table"] == t and o["category"] in SMALL_CATEGORIES for o in objs.values())]
     else:
         raise ValueError(f"unknown task kind {kind!r}: use one of {TASK_KINDS}")

@@ -1,0 +1,152 @@
+"""ORACLE task runner in the TaMMa room: ground-truth poses, the real navigation / arm planning /
+physical grasping stack. Success is judged from the simulator state, never from the runner's own
+bookkeeping. Nothing is teleported while a task runs (only in a test's setup, before it starts)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tamma_lerobot.sim.tamma_room import TammaRoomSim
+from tamma_lerobot.sim.tamma_room.oracle import (
+    POUR_SUCCESS_ML,
+    TASK_KINDS,
+    OracleFailure,
+    OracleTaskRunner,
+    sample_tasks,
+)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    s = TammaRoomSim("three_tables", seed=0, width=160, height=120)  # nothing is rendered
+    yield s
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def planner():
+    from tamma_lerobot.planning.arm import PandaPlanner
+
+    return PandaPlanner()
+
+
+def _gt(sim) -> dict:
+    return {o["name"]: o for o in sim.ground_truth_objects()}
+
+
+def _bottom_in(sim, obj: str, container: str) -> bool:
+    """Ground truth: the object's bottom centre lies inside the container's interior."""
+    o = _gt(sim)
+    Tc = o[container]["T_map_obj"]
+    p = np.linalg.solve(Tc, np.r_[o[obj]["T_map_obj"][:3, 3] + [0, 0, 0.005], 1.0])[:3]
+    return bool(sim.object_specs[container].interior.contains(p[None])[0])
+
+
+def _check_result(res: dict) -> None:
+    assert res["stage"] is None, res["message"]
+    assert res["success"], res
+    assert 0 < res["time_s"] < 300 and res["wall_s"] > 0
+    assert res["max_track_err_rad"] < 0.02  # the servos follow the streamed trajectories
+
+
+def test_sample_tasks_are_cross_table(sim):
+    sim.reset(0)
+    objs = _gt(sim)
+    rng = np.random.default_rng(0)
+    for kind in TASK_KINDS:
+        for t in sample_tasks(sim, rng, kind, n=5):
+            assert t["kind"] == kind
+            if kind == "tidy_up":
+                assert objs[t["into"]]["table"] != t["table"]
+                assert any(o["table"] == t["table"] and o["category"] in ("cube", "sponge", "toy")
+                           for o in objs.values())
+            else:
+                assert objs[t["object"]]["table"] != objs[t["target"]]["table"], t
+    with pytest.raises(ValueError):
+        sample_tasks(sim, rng, "juggle")
+
+
+def test_pick_place_across_tables(sim, planner):
+    """'Move the blue cup to the plate': the cup stands inside the plate on the other table."""
+    sim.reset(0)
+    before = _gt(sim)
+    assert before["blue_cup"]["table"] != before["plate"]["table"]
+    runner = OracleTaskRunner(sim, planner=planner)
+    res = runner.run({"kind": "pick_place", "object": "blue_cup", "target": "plate"})
+    _check_result(res)
+    after = _gt(sim)
+    assert after["blue_cup"]["table"] == after["plate"]["table"] == before["plate"]["table"]
+    assert _bottom_in(sim, "blue_cup", "plate")
+    assert after["blue_cup"]["T_map_obj"][2, 2] > 0.95  # upright
+    assert sim.is_stable() and sim.gripper_width() > 0.03 and runner.held is None
+    for name in before:  # nothing else was knocked off its table
+        if name != "blue_cup":
+            moved = after[name]["T_map_obj"][:3, 3] - before[name]["T_map_obj"][:3, 3]
+            assert np.linalg.norm(moved) < 0.03, name
+
+
+def test_stack_cube_on_cube(sim, planner):
+    sim.reset(0)
+    before = _gt(sim)
+    assert before["green_cube"]["table"] != before["blue_cube"]["table"]
+    task = {"kind": "stack", "object": "green_cube", "target": "blue_cube"}
+    res = OracleTaskRunner(sim, planner=planner).run(task)
+    _check_result(res)
+    o = _gt(sim)
+    top = o["blue_cube"]["T_map_obj"] @ [0, 0, o["blue_cube"]["size"][2], 1]
+    a = o["green_cube"]["T_map_obj"]
+    assert abs(a[2, 3] - top[2]) < 0.01  # resting on the blue cube's top face
+    assert np.linalg.norm(a[:2, 3] - top[:2]) < 0.02
+    assert sim.is_stable()
+
+
+def test_walled_in_object_fails_with_a_clear_stage(sim, planner):
+    """Set-up teleport (before the task): the cube goes on the floor under a table's middle, where
+    the top walls it in from above. The runner says where it gave up and with what."""
+    sim.reset(0)
+    tab = next(t for t in sim.ground_truth_tables() if t["name"] == "table_0")
+    T = np.eye(4)
+    T[:3, 3] = (*tab["centre"], 0.0005)
+    sim.teleport_object("red_cube", T)
+    for _ in range(3):
+        sim.step()
+    runner = OracleTaskRunner(sim, planner=planner, standoffs_m=(0.55, 0.75))
+    with pytest.raises(OracleFailure) as e:
+        runner.pick("red_cube")
+    assert e.value.object == "red_cube" and e.value.stage in ("navigate", "grasp_plan")
+    assert "red_cube" in str(e.value)
+    assert runner.held is None
+    res = runner.run({"kind": "stack", "object": "red_cube", "target": "blue_cube"})
+    assert not res["success"] and res["stage"] == e.value.stage and "red_cube" in res["message"]
+    with pytest.raises(OracleFailure, match="no such object"):
+        runner.pick("teapot")
+
+
+@pytest.mark.slow
+def test_pour_fills_the_mug(sim, planner):
+    sim.reset(0)
+    assert sim.liquid_in("bottle") == 300.0
+    task = {"kind": "pour", "object": "bottle", "target": "green_mug"}
+    res = OracleTaskRunner(sim, planner=planner).run(task)
+    _check_result(res)
+    assert sim.liquid_in("green_mug") > POUR_SUCCESS_ML
+    o = _gt(sim)
+    assert o["bottle"]["table"] == o["green_mug"]["table"]  # put down beside the mug
+    assert o["bottle"]["T_map_obj"][2, 2] > 0.95
+    assert math.isclose(res["liquid_ml"], sim.liquid_in("green_mug"))
+
+
+@pytest.mark.slow
+def test_tidy_up_into_the_basket(sim, planner):
+    sim.reset(1)
+    todo = [n for n, o in _gt(sim).items()
+            if o["table"] == "table_0" and o["category"] in ("cube", "sponge", "toy")]
+    assert todo and _gt(sim)["basket"]["table"] != "table_0"
+    task = {"kind": "tidy_up", "table": "table_0", "into": "basket"}
+    res = OracleTaskRunner(sim, planner=planner).run(task)
+    _check_result(res)
+    assert sorted(res["inside"]) == sorted(todo)
+    assert all(_bottom_in(sim, n, "basket") for n in todo)

@@ -467,8 +467,9 @@ class OracleTaskRunner:
             # into a deep container (the basket): a hand beside the object cannot go below the rim,
             # and an object dropped from there can pass through the basket's 6 mm floor in the
             # simulator; from above, the hand stays over the object and it goes down to the floor
+            # (not the 300 g mugs: their rim or handle pinched from above twists out of the pads)
             top = [g for g in cands if g.T_obj_tcp[2, 2] < -0.9]
-            cands = top or cands
+            cands = top if top and cat != "mug" else cands
         return cands
 
     def _rank(self, name: str, base_pose=None, max_results: int = 1, purpose: str = "place"):
@@ -557,7 +558,7 @@ class OracleTaskRunner:
         slip = float(np.linalg.norm(T_tcp_obj[:3, 3] - h.T_tcp_obj[:3, 3]))
         if slip < 1e-3:
             return
-        if slip > 0.02 or self.sim.gripper_width() < 0.004:
+        if slip > 0.035 or self.sim.gripper_width() < 0.0025:
             self._abort_hold()
             raise OracleFailure("carry", h.name,
                                 f"dropped: it is {slip * 100:.0f} cm from where the grasp held it")

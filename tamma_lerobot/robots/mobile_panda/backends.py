@@ -49,6 +49,12 @@ class MobileBackend:
     kind = "abstract"
     goal_failure = ""  # why the last navigation goal failed, when it did
 
+    @property
+    def T_hand_cam(self) -> np.ndarray:
+        """The wrist camera's mount on ``panda_hand`` (hand-eye calibration, or the nominal one)."""
+        kin = getattr(self, "_kin", None)
+        return geometry.T_HAND_CAM.copy() if kin is None else kin.T_hand_cam
+
     def connect(self) -> None: ...
     def disconnect(self) -> None: ...
     def read(self) -> MobileState: ...

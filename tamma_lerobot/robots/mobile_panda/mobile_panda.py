@@ -188,7 +188,7 @@ class TammaMobilePanda(Robot):
                 self.fence = list(self.backend.room_bounds(margin=geometry.BASE_RADIUS_M))
             for cam in self.cameras.values():
                 cam.connect()
-            T_hand_cam = getattr(self.backend, "_kin").T_hand_cam
+            T_hand_cam = self.backend.T_hand_cam
             publish_camera_info(self.config.rig, self.name, self.id, self.cameras,
                                 {self.config.wrist_camera: {"mount": "panda_hand", "T_hand_cam": T_hand_cam.tolist(),
                                                             "pose_features": self._cam_pose_names}})

@@ -157,23 +157,12 @@ class SimMobileBackend(MobileBackend):
     def base_map(self):
         """The occupancy grid the simulated base navigates on (built once per scene)."""
         if self._grid is None:
-            from tamma_lerobot.planning.navigation import occupancy_from_points
-
-            shapes = [sh for sh in self._s().collision_world() if not sh["dynamic"]]
-            self._grid = occupancy_from_points(shape_points(shapes, spacing=0.025), resolution=0.05, z_min=0.05,
-                                               z_max=1.9, bounds=self.room_bounds())
+            self._grid = sim_base_map(self._s())
         return self._grid
 
     def pois(self) -> list[dict]:
-        """The subscenes as a user marks them on the base's map app: a rough centre (within 10 cm)
-        and the top height to the nearest 5 cm. Not the simulator's exact poses."""
-        rng = np.random.default_rng(self.seed + 7919)
-        out = []
-        for t in self._s().ground_truth_tables():
-            x, y = np.asarray(t["centre"], float) + rng.uniform(-0.1, 0.1, 2)
-            out.append({"name": t["name"], "x": float(x), "y": float(y), "z": round(float(t["height"]) * 20) / 20,
-                        "kind": t["kind"]})
-        return out
+        """The subscenes as a user marks them on the base's map app (``sim_pois``)."""
+        return sim_pois(self._s(), self.seed)
 
     def command_base_goal(self, x: float, y: float, yaw: float) -> None:
         from tamma_lerobot.planning.navigation import NavigationError, WaypointFollower, plan_path, simplify_path
@@ -213,6 +202,30 @@ class SimMobileBackend(MobileBackend):
         self._goal, self._follower = None, None
         s.set_base_velocity(0.0, 0.0)
         s.set_arm_target(np.asarray(s.arm_q(), float))  # hold where it is
+
+
+def sim_base_map(sim):
+    """The base's occupancy grid of a ``TammaRoomSim``: its static shapes rasterised in the base's
+    height band (what a complete mapping run gives), 5 cm cells over the room."""
+    from tamma_lerobot.planning.navigation import occupancy_from_points
+    from tamma_lerobot.sim.tamma_room.scene import ROOM_HALF_M
+
+    shapes = [sh for sh in sim.collision_world() if not sh["dynamic"]]
+    h = ROOM_HALF_M
+    return occupancy_from_points(shape_points(shapes, spacing=0.025), resolution=0.05, z_min=0.05, z_max=1.9,
+                                 bounds=(-h, -h, h, h))
+
+
+def sim_pois(sim, seed: int) -> list[dict]:
+    """The subscenes of a ``TammaRoomSim`` as a user marks them on the base's map app: a rough centre
+    (within 10 cm) and the top height to the nearest 5 cm. Not the simulator's exact poses."""
+    rng = np.random.default_rng(int(seed) + 7919)
+    out = []
+    for t in sim.ground_truth_tables():
+        x, y = np.asarray(t["centre"], float) + rng.uniform(-0.1, 0.1, 2)
+        out.append({"name": t["name"], "x": float(x), "y": float(y), "z": round(float(t["height"]) * 20) / 20,
+                    "kind": t["kind"]})
+    return out
 
 
 def shape_points(shapes: list[dict], spacing: float = 0.025) -> np.ndarray:

@@ -156,12 +156,9 @@ class OracleTaskRunner:
         """The base's occupancy grid: the static shapes of ``collision_world`` (rebuilt per episode)."""
         key = (self.sim.episode_seed, id(self.sim.room))
         if self._grid is None or self._grid_key != key:
-            from tamma_lerobot.robots.mobile_panda.backends import shape_points
+            from tamma_lerobot.robots.mobile_panda.backends import sim_base_map
 
-            shapes = [sh for sh in self.sim.collision_world() if not sh["dynamic"]]
-            h = S.ROOM_HALF_M
-            self._grid = occupancy_from_points(shape_points(shapes, spacing=0.025), resolution=0.05,
-                                               z_min=0.05, z_max=1.9, bounds=(-h, -h, h, h))
+            self._grid = sim_base_map(self.sim)
             self._grid_key = key
         return self._grid
 

@@ -1,0 +1,185 @@
+"""Posed RGB-D views: the input of TaMMa's scene memory, from a recorded scan or from the simulator.
+
+A ``RGBDView`` is one wrist-camera frame: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 metres
+(0 = no return), ``T_map_cam`` (4x4, OpenCV camera axes: x right, y down, z forward; ``p_map =
+T_map_cam @ p_cam``), ``intrinsics`` (``PinholeIntrinsics``) and the ``subscene`` it looks at (a
+table's name, or ``"room"`` for the overview views).
+
+Sources:
+
+- ``views_from_dataset(root)``: a scan recorded with ``lerobot-record --teleop.type=tamma_scanner``
+  (one episode per subscene, the settled view frames listed in ``meta/tamma_scan_views.jsonl``, the
+  camera pose in the ``<cam>_cam_{x,y,z,qw,qx,qy,qz}.pos`` state entries, intrinsics in
+  ``meta/tamma_cameras.json``).
+- ``sim_scan(sim)``: the same scan plan (``scan_plan.plan_views``: base stations around each
+  subscene, IK-reachable wrist views aimed at it, plus room overviews) rendered with the simulator's
+  wrist sensor placed at each planned camera pose, without driving there. The images are what the
+  robot would record at those poses; the time it takes to drive is not spent.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tamma_lerobot.perception.pointcloud import PinholeIntrinsics
+
+
+class ScanError(ValueError):
+    """A view or a scan that cannot be used (missing pose, wrong shape, no depth)."""
+
+
+@dataclass
+class RGBDView:
+    rgb: np.ndarray
+    depth: np.ndarray
+    T_map_cam: np.ndarray
+    intrinsics: PinholeIntrinsics
+    subscene: str | None = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return str(self.meta.get("name", f"{self.subscene}/view"))
+
+    def validate(self) -> RGBDView:
+        """Raise ``ScanError`` naming the view and the fix when anything is unusable."""
+        n = self.name
+        intr = self.intrinsics
+        if not isinstance(intr, PinholeIntrinsics):
+            raise ScanError(f"view {n}: intrinsics missing; pass PinholeIntrinsics (fx, fy, cx, cy, width, height)")
+        H, W = int(intr.height), int(intr.width)
+        rgb, depth = np.asarray(self.rgb), np.asarray(self.depth)
+        if rgb.shape != (H, W, 3):
+            raise ScanError(f"view {n}: rgb has shape {rgb.shape}, expected ({H}, {W}, 3) from the intrinsics")
+        if depth.shape != (H, W):
+            raise ScanError(f"view {n}: depth has shape {depth.shape}, expected ({H}, {W}) from the intrinsics")
+        T = None if self.T_map_cam is None else np.asarray(self.T_map_cam, float)
+        if T is None or T.shape != (4, 4) or not np.isfinite(T).all():
+            raise ScanError(f"view {n}: camera pose missing or not a finite 4x4 T_map_cam; record the scan with "
+                            "the robot's pose features (tamma_mobile_panda publishes <cam>_cam_*.pos)")
+        R = T[:3, :3]
+        if np.abs(R @ R.T - np.eye(3)).max() > 1e-4 or np.linalg.det(R) < 0:
+            raise ScanError(f"view {n}: T_map_cam's rotation is not orthonormal; pass a rigid camera pose")
+        d = np.nan_to_num(depth.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        if not (d > 0).any():
+            raise ScanError(f"view {n}: depth is all zero/invalid; check the depth stream (unit, alignment) "
+                            "or drop this view")
+        self.rgb = rgb.astype(np.uint8, copy=False)
+        self.depth = d
+        self.T_map_cam = T
+        return self
+
+
+def validate_views(views: list[RGBDView]) -> list[RGBDView]:
+    if not views:
+        raise ScanError("no views: scan the subscenes first (lerobot-record --teleop.type=tamma_scanner, or sim_scan)")
+    return [v.validate() for v in views]
+
+
+def pose7_to_T(p) -> np.ndarray:
+    from tamma_lerobot.robots.mobile_panda.kinematics import pose7_to_matrix
+
+    return pose7_to_matrix(np.asarray(p, float))
+
+
+# ---- simulator ----------------------------------------------------------------------------------
+
+
+def sim_scan(sim, n_views: int = 20, room_views: int = 3, targets: list[dict] | None = None, planner=None,
+             seed: int | None = None, subscenes: list[str] | None = None) -> list[RGBDView]:
+    """Scan every subscene of a ``TammaRoomSim`` (``n_views`` planned views each) plus ``room_views``
+    overviews from the robot's current base pose. ``targets`` are the scan targets (rough subscene
+    positions ``{name, x, y, z}``; by default the simulated map app's POIs, within 10 cm)."""
+    from tamma_lerobot.planning.arm import PandaPlanner
+    from tamma_lerobot.robots.mobile_panda.backends import sim_base_map, sim_pois
+    from tamma_lerobot.teleoperators.scanner.scan_plan import ScanTarget, plan_room_views, plan_views
+
+    planner = planner if planner is not None else PandaPlanner()
+    grid = sim_base_map(sim)
+    seed = getattr(sim, "episode_seed", 0) if seed is None else seed
+    targets = sim_pois(sim, seed if seed is not None else 0) if targets is None else targets
+    views: list[RGBDView] = []
+    for t in targets:
+        if subscenes is not None and t["name"] not in subscenes:
+            continue
+        target = ScanTarget.from_dict(t)
+        for i, v in enumerate(plan_views(planner, grid, target, n_views=n_views)):
+            views.append(_render(sim, v.T_map_cam, target.name, f"{target.name}/{i:02d}", v.base_pose))
+    if room_views:
+        for i, v in enumerate(plan_room_views(planner, grid, sim.base_pose(), n_views=room_views)):
+            views.append(_render(sim, v.T_map_cam, "room", f"room/{i:02d}", v.base_pose))
+    return views
+
+
+def _render(sim, T_map_cam, subscene, name, base_pose) -> RGBDView:
+    f = sim.render_view(T_map_cam)
+    return RGBDView(f["rgb"], f["depth"].astype(np.float32), np.asarray(f["T_map_cam"], float),
+                    PinholeIntrinsics.from_dict(f["intrinsics"]), subscene,
+                    {"name": name, "base_pose": tuple(float(x) for x in base_pose)})
+
+
+def look_around_views(sim, centre, radius_m: float = 0.75, height_m: float = 0.45, n: int = 8,
+                      subscene: str | None = None, aim_z: float | None = None) -> list[RGBDView]:
+    """``n`` views on a circle of ``radius_m`` around ``centre`` (x, y, z of a table top), ``height_m``
+    above it, all aimed at it: a quick scan for tests and benchmarks (no reachability check)."""
+    from tamma_lerobot.teleoperators.scanner.scan_plan import look_at
+
+    c = np.asarray(centre, float)
+    aim = c.copy() if aim_z is None else np.array([c[0], c[1], aim_z])
+    out = []
+    for k in range(n):
+        th = 2 * math.pi * k / n
+        cam = c + np.array([radius_m * math.cos(th), radius_m * math.sin(th), height_m])
+        out.append(_render(sim, look_at(cam, aim), subscene, f"{subscene}/{k:02d}", (cam[0], cam[1], th)))
+    return out
+
+
+# ---- recorded scan -------------------------------------------------------------------------------
+
+
+def views_from_dataset(root: str | Path, repo_id: str | None = None, camera: str = "wrist") -> list[RGBDView]:
+    """The settled scan views of a scan dataset recorded with the ``tamma_scanner`` teleoperator."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from tamma_lerobot.perception.pointcloud import depth_to_mm_u16
+
+    root = Path(root)
+    side = root / "meta" / "tamma_scan_views.jsonl"
+    if not side.exists():
+        raise ScanError(f"{side} not found: this is not a scan recorded with --teleop.type=tamma_scanner "
+                        "(the scanner marks each settled view there)")
+    rows = [json.loads(line) for line in side.read_text().splitlines() if line.strip()]
+    cams_file = root / "meta" / "cameras.json"
+    info = json.loads(cams_file.read_text()).get(camera) if cams_file.exists() else None
+    if not info or "intrinsics" not in info or "pose_features" not in info:
+        raise ScanError(f"{cams_file} lacks the {camera!r} camera's intrinsics or pose features: record the scan with "
+                        "--robot.type=tamma_mobile_panda and a depth camera named {camera!r}")
+    intr = PinholeIntrinsics.from_dict(info["intrinsics"])
+    ds = LeRobotDataset(repo_id or f"local/{root.name}", root=root)
+    names = ds.meta.features["observation.state"]["names"]
+    missing = [k for k in info["pose_features"] if k not in names]
+    if missing:
+        raise ScanError(f"{root}: observation.state lacks the camera pose entries {missing}: the scan has no "
+                        "camera poses; re-record it with --robot.type=tamma_mobile_panda")
+    idx = [names.index(k) for k in info["pose_features"]]
+    ep_from = {int(e): int(f) for e, f in zip(ds.meta.episodes["episode_index"],
+                                              ds.meta.episodes["dataset_from_index"], strict=True)}
+    out = []
+    for r in rows:
+        ep = int(r["episode_index"])
+        if ep not in ep_from:
+            continue  # a view of an episode that was not saved (interrupted recording)
+        item = ds[ep_from[ep] + int(r["frame_index"])]
+        rgb = (item[f"observation.images.{camera}"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        depth = item[f"observation.images.{camera}_depth"].numpy()[0]  # the video decoder gives float mm
+        depth_m = depth_to_mm_u16(depth, "mm").astype(np.float32) / 1000.0
+        T = pose7_to_T(item["observation.state"].numpy()[idx])
+        out.append(RGBDView(rgb, depth_m, T, intr, str(r.get("subscene")),
+                            {"name": f"{r.get('subscene')}/{r.get('view')}", "episode": ep,
+                             "frame": int(r["frame_index"])}))
+    return validate_views(out)

@@ -2,8 +2,8 @@
 
 Importing the package registers its types with LeRobot's registries (every LeRobot CLI imports it
 at start-up through the ``lerobot_policy_tamma`` distribution):
-- policy ``dp3`` (``--policy.type=dp3``)
-- envs ``metaworld_pc`` and ``tamma_arx5_desk`` (``--env.type=...``)
+- policies ``dp3`` and ``tamma`` (``--policy.type=...``)
+- envs ``metaworld_pc``, ``tamma_arx5_desk`` and ``tamma_room`` (``--env.type=...``)
 - robot ``tamma_arx5_follower``, teleoperator ``tamma_arx5_leader``
 - cameras ``tamma_realsense`` and ``tamma_sim_rgbd``
 - processor steps ``tamma_depth_to_pointcloud``, ``tamma_workspace_crop``,
@@ -21,5 +21,5 @@ from tamma_lerobot.datasets import record_hooks as _record_hooks  # noqa: E402
 _fast_loading.install()
 _record_hooks.install()
 from tamma_lerobot import cameras, robots, teleoperators  # noqa: F401,E402
-from tamma_lerobot.envs import arx5_desk, metaworld_pc  # noqa: F401,E402
-from tamma_lerobot.policies import dp3  # noqa: F401,E402
+from tamma_lerobot.envs import arx5_desk, metaworld_pc, tamma_room  # noqa: F401,E402
+from tamma_lerobot.policies import dp3, tamma  # noqa: F401,E402

@@ -147,6 +147,14 @@ class OracleTaskRunner:
     def tables(self) -> dict[str, dict]:
         return {t["name"]: t for t in self.sim.ground_truth_tables()}
 
+    def spec(self, name: str):
+        """The object's shape (``objects.ObjectSpec``: geoms, interior, footprint)."""
+        return self.sim.object_specs[name]
+
+    def collision_shapes(self) -> list[dict]:
+        """Every colliding shape of the room and its objects, map frame (``collision_world``)."""
+        return self.sim.collision_world()
+
     def _log(self, stage: str, msg: str) -> None:
         self.events.append((self.sim.time_s, stage, msg))
         if self.verbose:
@@ -319,7 +327,7 @@ class OracleTaskRunner:
         T_am = self._T_arm_map(base_pose)
         p_arm = np.linalg.inv(T_am)[:3, 3]
         pl.add_box("floor", (6.0, 6.0, 0.02), T_am @ _trans(0.0, 0.0, -0.011))
-        for sh in self.sim.collision_world():
+        for sh in self.collision_shapes():
             owner = sh["owner"]
             if owner == "floor" or (sh["dynamic"] and owner not in detailed):
                 continue
@@ -354,9 +362,16 @@ class OracleTaskRunner:
         finally:
             self.stats.plan_wall_s += time.perf_counter() - t0
 
+    def _liquid_ml(self, name: str) -> float:
+        return float(self.sim.liquid_in(name))
+
+    def _cup_ml(self, cup: str) -> float:
+        """Liquid in the pour's target (ml)."""
+        return float(self.sim.liquid_in(cup))
+
     def _has_liquid(self, name: str) -> bool:
         """A container with liquid in it (kept upright while it moves)."""
-        return self.sim.object_specs[name].interior is not None and self.sim.liquid_in(name) > 0.0
+        return self.spec(name).interior is not None and self._liquid_ml(name) > 0.0
 
     def _tilt_ok(self, W: np.ndarray, max_tilt_rad: float) -> bool:
         if self.held is None:
@@ -443,7 +458,7 @@ class OracleTaskRunner:
 
     # ---- grasp candidates ---------------------------------------------------------------------------
     def _grasp_candidates(self, o: dict, purpose: str = "place") -> list[G.Grasp]:
-        cat, size, spec = o["category"], o["size"], self.sim.object_specs[o["name"]]
+        cat, size, spec = o["category"], o["size"], self.spec(o["name"])
         if cat == "bowl":  # no bowl primitives: pinch its rim like a cup's
             return G._rim("bowl/rim", spec.params["rim_radius"], size[2])
         if cat == "basket":
@@ -606,18 +621,18 @@ class OracleTaskRunner:
 
     # ---- placing -----------------------------------------------------------------------------------
     def _interior_floor(self, name: str) -> float:
-        it = self.sim.object_specs[name].interior
+        it = self.spec(name).interior
         return float(it.profile[0][0] if it.kind == "revolved" else it.dims[2])
 
     def _fits_inside(self, obj: str, container: str, x: float, y: float, yaw: float) -> bool:
-        return fits_inside(self.sim.object_specs[obj], self.sim.object_specs[container], x, y, yaw)
+        return fits_inside(self.spec(obj), self.spec(container), x, y, yaw)
 
     def _place_goals(self, name: str, on=None, inside=None, at=None, table=None
                      ) -> tuple[list, np.ndarray, list]:
         """Candidate object poses (map) for the placement, the point to drive to and the planner names
         the held object may touch at the end of its descent."""
         objs = self.objects()
-        spec = self.sim.object_specs[name]
+        spec = self.spec(name)
         goals = []
         yaws = [k * math.pi / 4 for k in range(8)]
         if on is not None:
@@ -628,7 +643,7 @@ class OracleTaskRunner:
                 goals.append(t["T_map_obj"] @ G.place_on_top(t["size"], a, clearance_m=PLACE_CLEARANCE_M))
             return goals, t["centre"] + [0, 0, t["size"][2] / 2], [on]
         if inside is not None:
-            if inside not in objs or self.sim.object_specs[inside].interior is None:
+            if inside not in objs or self.spec(inside).interior is None:
                 raise OracleFailure("place_plan", name, f"{inside!r} is not a container here")
             c = objs[inside]
             Tc = c["T_map_obj"]
@@ -640,18 +655,18 @@ class OracleTaskRunner:
                                 for z in (-back, -back - 0.06)])
             hand_low = float((corners @ self.held.grasp.T_obj_tcp.T)[:, 2].min())
             z_low = floor + 2 * PLACE_CLEARANCE_M  # a thin floor (the basket's 6 mm): never press on it
-            z_high = max(z_low, self.sim.object_specs[inside].size[2] + 0.01 - hand_low)
+            z_high = max(z_low, self.spec(inside).size[2] + 0.01 - hand_low)
             # other objects already inside: keep the footprint away from theirs
             others = []
             for n2, o2 in objs.items():
                 if n2 in (name, inside):
                     continue
                 p = np.linalg.solve(Tc, np.r_[o2["T_map_obj"][:3, 3] + [0, 0, 0.005], 1.0])[:3]
-                if self.sim.object_specs[inside].interior.contains(p[None])[0]:
+                if self.spec(inside).interior.contains(p[None])[0]:
                     Tl = np.linalg.solve(Tc, o2["T_map_obj"])
-                    fp = self.sim.object_specs[n2].footprint
+                    fp = self.spec(n2).footprint
                     others.append(S.place_polygon(fp, Tl[0, 3], Tl[1, 3], _yaw(Tl)))
-            it = self.sim.object_specs[inside].interior
+            it = self.spec(inside).interior
             span = (it.dims[0], it.dims[1]) if it.kind == "box" else (it.profile[0][1], it.profile[0][1])
             cells = [(0.0, 0.0)] + [(fx * span[0] * 0.5, fy * span[1] * 0.5) for fx in (-1, -0.5, 0, 0.5, 1)
                                     for fy in (-1, 0, 1) if (fx, fy) != (0, 0)]
@@ -673,7 +688,7 @@ class OracleTaskRunner:
             goals = [s[3] for s in scored]
             if not goals:
                 raise OracleFailure("place_plan", name, f"{name!r} does not fit inside {inside!r}")
-            names = [f"{inside}/g{k}" for k in range(len(self.sim.object_specs[inside].geoms))]
+            names = [f"{inside}/g{k}" for k in range(len(self.spec(inside).geoms))]
             return goals, c["centre"], names
         if at is not None:
             x, y = float(at[0]), float(at[1])
@@ -700,9 +715,9 @@ class OracleTaskRunner:
         4 cm from the edge, nearest ``near_xy`` first."""
         t = self.tables()[table]
         s = t["surfaces"][0]
-        spec = self.sim.object_specs[name]
+        spec = self.spec(name)
         r = float(np.max(np.hypot(spec.footprint[:, 0], spec.footprint[:, 1])))
-        others = [S.place_polygon(self.sim.object_specs[o["name"]].footprint, o["T_map_obj"][0, 3],
+        others = [S.place_polygon(self.spec(o["name"]).footprint, o["T_map_obj"][0, 3],
                                   o["T_map_obj"][1, 3], _yaw(o["T_map_obj"]))
                   for o in self.objects().values() if o["name"] != name]
         hx, hy = s["size"][0] / 2 - r - 0.04, s["size"][1] / 2 - r - 0.04
@@ -735,7 +750,7 @@ class OracleTaskRunner:
                 q_pre = self._timed(pl.ik, poses["preplace"], q_seed=q_seed)
                 with contextlib.ExitStack() as st:
                     for n in detailed:
-                        geoms = [f"{n}/g{k}" for k in range(len(self.sim.object_specs[n].geoms))]
+                        geoms = [f"{n}/g{k}" for k in range(len(self.spec(n).geoms))]
                         st.enter_context(pl.allowing(self.held.name, geoms))
                     q_pl = self._timed(pl.ik, poses["place"], q_seed=q_pre, restarts=0)
             except (UnreachablePose, IKError):
@@ -776,7 +791,7 @@ class OracleTaskRunner:
                     to_pre = self._plan_to(self.sim.arm_q(), q_goal=q_pre, upright=upright, speed=0.15,
                                            what=name, stage="place_plan")
                 except OracleFailure:
-                    if not upright or self.sim.liquid_in(name) > 60.0:
+                    if not upright or self._liquid_ml(name) > 60.0:
                         raise
                     # a few beads left (after pouring): tipping them out beats not putting it down
                     to_pre = self._plan_to(self.sim.arm_q(), q_goal=q_pre, speed=0.15, what=name,
@@ -820,29 +835,20 @@ class OracleTaskRunner:
 
     # ---- judging from the simulator state --------------------------------------------------------
     def is_on(self, a: str, b: str, tol_z: float = 0.015) -> bool:
-        objs = self.objects()
-        Ta, Tb = objs[a]["T_map_obj"], objs[b]["T_map_obj"]
-        p = np.linalg.solve(Tb, Ta[:, 3])[:3]
-        sb = objs[b]["size"]
-        cx = self.sim.object_specs[b].params.get("bbox_centre_x", 0.0)
-        inside_xy = abs(p[0] - cx) < sb[0] / 2 and abs(p[1]) < sb[1] / 2
-        return bool(inside_xy and abs(p[2] - sb[2]) < tol_z and Ta[2, 2] > 0.95 and Tb[2, 2] > 0.95)
+        return object_on(self.objects(), self.spec(b), a, b, tol_z)
 
     def is_inside(self, a: str, container: str) -> bool:
-        objs = self.objects()
-        Tc = objs[container]["T_map_obj"]
-        p = np.linalg.solve(Tc, np.r_[objs[a]["T_map_obj"][:3, 3] + [0, 0, 0.005], 1.0])[:3]
-        return bool(self.sim.object_specs[container].interior.contains(p[None])[0] and Tc[2, 2] > 0.95)
+        return object_inside(self.objects(), self.spec(container), a, container)
 
     # ---- composite skills ------------------------------------------------------------------------------
     def _pick_purpose(self, container: str | None) -> str:
-        spec = self.sim.object_specs.get(container) if container else None
+        spec = (self.spec(container) if container in self.objects() else None) if container else None
         return "deep" if spec is not None and spec.interior is not None and spec.size[2] > 0.08 else "place"
 
     def pick_place(self, obj: str, target: str) -> dict:
         """'Move the A to the B': into B when it is a container, else on top of it."""
         self.pick(obj, purpose=self._pick_purpose(target))
-        if self.sim.object_specs[target].interior is not None:
+        if self.spec(target).interior is not None:
             self.place(obj, inside=target)
             ok = self.is_inside(obj, target)
         else:
@@ -888,9 +894,9 @@ class OracleTaskRunner:
         self._mirror(base_pose)
         T_am = self._T_arm_map(base_pose)
         T_arm_cup = T_am @ objs[cup]["T_map_obj"]
-        held_size = tuple(self.sim.object_specs[self.held.name].size)  # the body: clearance over the rim
+        held_size = tuple(self.spec(self.held.name).size)  # the body: clearance over the rim
         cup_size = objs[cup]["size"]
-        if self.sim.object_specs[cup].category == "mug":
+        if self.spec(cup).category == "mug":
             cup_size = (cup_size[1], cup_size[1], cup_size[2])
         q_seed = self.sim.arm_q()
         out = []
@@ -935,7 +941,7 @@ class OracleTaskRunner:
         """Pick the bottle, tilt it over the cup (``pour_poses``), bring it upright and put it down on
         the cup's table. Success: more than ``POUR_SUCCESS_ML`` ml in the cup."""
         objs = self.objects()
-        if self.sim.object_specs[bottle].interior is None or self.sim.object_specs[cup].interior is None:
+        if self.spec(bottle).interior is None or self.spec(cup).interior is None:
             raise OracleFailure("pour", bottle, f"{bottle!r} and {cup!r} must both be containers")
         self.pick(bottle, purpose="pour")
         plans = self._reach(objs[cup]["centre"], lambda p, n: self._pour_plans(cup, p, n, tilt_deg), 3,
@@ -964,7 +970,7 @@ class OracleTaskRunner:
         self._execute(self._timed(tp, W_up[::-1], velocity_scaling=0.4, max_tcp_speed_mps=0.15),
                       allowed=(bottle,))
         self._settle()
-        poured = self.sim.liquid_in(cup)
+        poured = self._cup_ml(cup)
         if not self._holding(bottle):
             self._abort_hold()
             return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": False}
@@ -986,7 +992,7 @@ class OracleTaskRunner:
         if not put_down:
             raise OracleFailure("place_plan", bottle,
                                 f"no free reachable spot on {tab} to put the bottle down")
-        poured = self.sim.liquid_in(cup)
+        poured = self._cup_ml(cup)
         return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": put_down}
 
     def tidy_up(self, table: str, into: str = "basket", categories=SMALL_CATEGORIES) -> dict:
@@ -995,7 +1001,7 @@ class OracleTaskRunner:
                 and n != into]
         if not todo:
             raise OracleFailure("tidy_up", table, f"nothing of {categories} on {table}")
-        container = self.sim.object_specs[into].interior is not None
+        container = self.spec(into).interior is not None
         done = []
         failure = None
         for n in todo:
@@ -1051,6 +1057,52 @@ class OracleTaskRunner:
         out["wall_s"] = time.perf_counter() - w0
         out["max_track_err_rad"] = self.stats.max_track_err_rad
         return out
+
+
+def object_on(objs: dict, spec_b, a: str, b: str, tol_z: float = 0.015) -> bool:
+    """``a`` rests on top of ``b`` (both upright): its bottom centre over ``b``'s box, at ``b``'s top."""
+    Ta, Tb = objs[a]["T_map_obj"], objs[b]["T_map_obj"]
+    p = np.linalg.solve(Tb, Ta[:, 3])[:3]
+    sb = objs[b]["size"]
+    cx = spec_b.params.get("bbox_centre_x", 0.0)
+    inside_xy = abs(p[0] - cx) < sb[0] / 2 and abs(p[1]) < sb[1] / 2
+    return bool(inside_xy and abs(p[2] - sb[2]) < tol_z and Ta[2, 2] > 0.95 and Tb[2, 2] > 0.95)
+
+
+def object_inside(objs: dict, spec_c, a: str, container: str) -> bool:
+    """``a``'s bottom centre lies in the upright container's interior."""
+    Tc = objs[container]["T_map_obj"]
+    p = np.linalg.solve(Tc, np.r_[objs[a]["T_map_obj"][:3, 3] + [0, 0, 0.005], 1.0])[:3]
+    return bool(spec_c.interior.contains(p[None])[0] and Tc[2, 2] > 0.95)
+
+
+def task_objects(sim, task: dict) -> list[str]:
+    """The objects a tidy_up task must clear (small objects on its table at the start)."""
+    return sorted(o["name"] for o in sim.ground_truth_objects()
+                  if o["table"] == task["table"] and o["category"] in SMALL_CATEGORIES and o["name"] != task.get("into"))
+
+
+def task_success(sim, task: dict, todo: list[str] | None = None) -> bool:
+    """Judge a task from the simulator's ground truth (the evaluator's view): pick_place (inside a
+    container target, else on it), stack (on), pour (more than ``POUR_SUCCESS_ML`` in the target),
+    tidy_up (every object of ``todo``, by default what ``task_objects`` lists now, in the receptacle)."""
+    objs = {o["name"]: o for o in sim.ground_truth_objects()}
+    specs = sim.object_specs
+    kind = task["kind"]
+    if kind in ("pick_place", "stack"):
+        a, b = task["object"], task["target"]
+        if kind == "pick_place" and specs[b].interior is not None:
+            return object_inside(objs, specs[b], a, b)
+        return object_on(objs, specs[b], a, b)
+    if kind == "pour":
+        return sim.liquid_in(task["target"]) > POUR_SUCCESS_ML
+    if kind == "tidy_up":
+        into = task.get("into", "basket")
+        todo = task_objects(sim, task) if todo is None else todo
+        container = specs[into].interior is not None
+        return bool(todo) and all(object_inside(objs, specs[into], n, into) if container else
+                                  object_on(objs, specs[into], n, into) for n in todo)
+    raise ValueError(f"unknown task kind {kind!r}: use one of {TASK_KINDS}")
 
 
 def fits_inside(spec, container_spec, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> bool:

@@ -1,0 +1,268 @@
+"""``--env.type=tamma_room``: TaMMa's cross-subscene tasks in the simulated room, for ``lerobot-eval``.
+
+Each episode is a new randomised room (the episode's seed; ``robots/mobile_panda/sim_world.md``)
+and one task of ``task`` (pick_place, stack, pour, tidy_up) whose object and target stand on
+different tables, given to the policy as a sentence in one of TaMMa's four forms
+(``task_description``):
+
+- "Move the red cup to the brown basket", "Stack the green cube onto the blue cube",
+  "Pour the liquid in the green bottle into the blue mug", "Tidy up table_1 with the brown basket".
+
+Observation (what the robot's sensors give, nothing else): ``pixels.wrist`` (H, W, 3) uint8 RGB,
+``wrist_depth`` (H, W) float32 metres (0 = no return; with ``noise=true`` the D435-like model),
+``wrist_pose`` T_map_cam as (x, y, z, qw, qx, qy, qz), ``agent_pos`` = 7 arm joints (rad), gripper
+opening (m), base pose on the map (x, y m, yaw rad). Action (10): 7 joint targets, gripper opening,
+body-frame base velocity (v m/s, w rad/s), through the mobile Panda's safety clipping (joint limits,
+0.2 rad per step, URDF velocities, TCP at most 0.2 m/s, base speed caps).
+
+What a deployed robot has besides its sensors is published on the rig for the policy (in-process,
+``tamma_lerobot.rig``; ``eval.batch_size=1``): ``scan`` (the episode's posed RGB-D scan:
+``views.sim_scan``, the planned scan views rendered where the wrist camera would be, without
+spending the time to drive there) and ``base_map`` (the base's occupancy grid, as the Hermes SLAM
+map gives it). The policy never sees ground truth.
+
+The episode ends at success, at ``episode_length`` steps, or when the policy says it is done
+(``policy_done`` on the rig: its runner finished or gave up).
+
+``info``: ``is_success`` (judged from the simulator state by ``oracle.task_success``), ``task``,
+``instruction``, ``completion_time_s``. ``episode_log`` appends one JSON line per episode.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+from tamma_lerobot import rig as rigs
+
+STATE_DIM = 11  # q (7), gripper (1), base x, y, yaw (3)
+ACTION_DIM = 10  # q targets (7), gripper (1), base v, w (2)
+OBS_WRIST = "observation.images.wrist"
+OBS_DEPTH = "observation.wrist_depth"
+OBS_POSE = "observation.wrist_pose"
+TASK_KINDS = ("pick_place", "stack", "pour", "tidy_up")
+# simulated seconds per episode (the oracle needs 30-115 s for one object, up to 250 s for a tidy-up)
+TASK_SECONDS = {"pick_place": 240, "stack": 240, "pour": 300, "tidy_up": 600}
+
+
+def describe(spec) -> str:
+    """How a user names an object: colour + category ("red cup"); toys by what they are."""
+    if spec.category == "toy":
+        return f"{spec.colour} {spec.name.replace('_', ' ')}"
+    return f"{spec.colour} {spec.category}"
+
+
+def instruction(task: dict, specs: dict) -> str:
+    kind = task["kind"]
+    if kind == "pick_place":
+        return f"Move the {describe(specs[task['object']])} to the {describe(specs[task['target']])}"
+    if kind == "stack":
+        return f"Stack the {describe(specs[task['object']])} onto the {describe(specs[task['target']])}"
+    if kind == "pour":
+        return f"Pour the liquid in the {describe(specs[task['object']])} into the {describe(specs[task['target']])}"
+    if kind == "tidy_up":
+        return f"Tidy up {task['table']} with the {describe(specs[task.get('into', 'basket')])}"
+    raise ValueError(f"unknown task kind {kind!r}: use one of {TASK_KINDS}")
+
+
+class TammaRoomEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, task: str = "pick_place", layout: str = "three_tables", width: int = 320, height: int = 240,
+                 control_hz: float = 10.0, episode_length: int | None = None, noise: bool = False,
+                 scan_views: int = 20, room_views: int = 3, rig: str = "default", episode_log: str | None = None,
+                 max_relative_target: float | None = 0.2, max_tcp_speed_mps: float | None = 0.2):
+        from tamma_lerobot.robots.mobile_panda.kinematics import PandaKinematics
+        from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+        super().__init__()
+        if task not in TASK_KINDS:
+            raise ValueError(f"env.task={task!r}: use one of {TASK_KINDS}")
+        self.task_kind, self.layout = task, layout
+        self.sim = TammaRoomSim(layout=layout, seed=0, width=width, height=height, control_hz=control_hz)
+        self._max_episode_steps = int(episode_length or TASK_SECONDS[task] * control_hz)
+        self.noise, self.scan_views, self.room_views, self.rig = noise, scan_views, room_views, rig
+        self.episode_log = episode_log
+        self.max_relative_target, self.max_tcp_speed_mps = max_relative_target, max_tcp_speed_mps
+        self._kin = PandaKinematics()
+        self.render_mode = "rgb_array"
+        self.observation_space = spaces.Dict({
+            "pixels": spaces.Dict({"wrist": spaces.Box(0, 255, (height, width, 3), np.uint8)}),
+            "wrist_depth": spaces.Box(0.0, np.inf, (height, width), np.float32),
+            "wrist_pose": spaces.Box(-np.inf, np.inf, (7,), np.float32),
+            "agent_pos": spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32),
+        })
+        self.action_space = spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
+        self.task: dict | None = None
+        self._instruction = ""
+        self._steps = 0
+        self._completion: float | None = None
+        self._todo: list[str] | None = None
+        self._seed: int | None = None
+        self._rng = np.random.default_rng(0)
+        self._last_rgb = None
+
+    # LeRobot's rollout asks every sub-env for this and hands it to the policy as observation["task"]
+    def task_description(self) -> str:
+        return self._instruction
+
+    def _observation(self) -> dict:
+        from tamma_lerobot.robots.mobile_panda.kinematics import matrix_to_pose7
+
+        f = self.sim.render_wrist()
+        depth = f["depth"].astype(np.float32)
+        if self.noise:
+            from tamma_lerobot.sim.tamma_room.sensor_noise import noisy_depth
+
+            depth = noisy_depth(self.sim, f, self._rng).astype(np.float32)
+        self._last_rgb = f["rgb"]
+        state = np.r_[self.sim.arm_q(), self.sim.gripper_width(), self.sim.base_pose()].astype(np.float32)
+        return {"pixels": {"wrist": f["rgb"]}, "wrist_depth": depth,
+                "wrist_pose": matrix_to_pose7(f["T_map_cam"]).astype(np.float32), "agent_pos": state}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        from tamma_lerobot.perception.views import sim_scan
+        from tamma_lerobot.robots.mobile_panda.backends import sim_base_map
+        from tamma_lerobot.sim.tamma_room.oracle import sample_tasks, task_objects
+
+        super().reset(seed=seed)
+        seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
+        self._seed = seed
+        self._rng = np.random.default_rng(seed + 1)
+        for k in range(50):  # a room that allows no cross-table task of this kind: the next seed
+            self.sim.reset(seed + 100003 * k)
+            try:
+                self.task = sample_tasks(self.sim, np.random.default_rng(seed), self.task_kind)[0]
+                break
+            except ValueError:
+                continue
+        else:
+            raise RuntimeError(f"no {self.task_kind} task in 50 rooms from seed {seed}")
+        self._todo = task_objects(self.sim, self.task) if self.task_kind == "tidy_up" else None
+        self._instruction = instruction(self.task, self.sim.object_specs)
+        self._steps, self._completion = 0, None
+        rigs.publish(self.rig, "base_map", sim_base_map(self.sim))
+        rigs.publish(self.rig, "room_sim", self.sim)  # read only by policy.world=oracle (an upper bound)
+        rigs.publish(self.rig, "policy_done", False)
+        views = sim_scan(self.sim, n_views=self.scan_views, room_views=self.room_views) if self.scan_views else []
+        rigs.publish(self.rig, "scan", {"key": f"{self.layout}/{self.sim.episode_seed}", "views": views})
+        return self._observation(), self._info(False)
+
+    def _info(self, success: bool) -> dict:
+        return {"is_success": success, "task": json.dumps(self.task), "instruction": self._instruction,
+                "completion_time_s": self._completion}
+
+    def step(self, action):
+        from tamma_lerobot.robots.mobile_panda.mobile_panda import (
+            clip_arm_action,
+            clip_base_velocity,
+            limit_tcp_step,
+        )
+        from tamma_lerobot.robots.mobile_panda.geometry import GRIPPER_MAX_WIDTH_M
+
+        a = np.asarray(action, dtype=np.float64).reshape(ACTION_DIM)
+        if not np.isfinite(a).all():
+            raise ValueError(f"tamma_room: action has NaN/inf entries {a.tolist()}: the policy produced no valid command")
+        q = self.sim.arm_q()
+        target = clip_arm_action(a[:7], q, self.max_relative_target, self.sim.control_period_s)
+        if self.max_tcp_speed_mps:
+            target = limit_tcp_step(self._kin, q, target, self.max_tcp_speed_mps * self.sim.control_period_s)
+        self.sim.set_arm_target(target)
+        self.sim.set_gripper(float(np.clip(a[7], 0.0, GRIPPER_MAX_WIDTH_M)))
+        v, w, _ = clip_base_velocity(float(a[8]), float(a[9]), np.asarray(self.sim.base_pose()), None)
+        self.sim.set_base_velocity(v, w)
+        self.sim.step()
+        self._steps += 1
+        success = self._success()
+        if success and self._completion is None:
+            self._completion = float(self.sim.time_s)
+        truncated = not success and (self._steps >= self._max_episode_steps or bool(rigs.get(self.rig, "policy_done")))
+        if (success or truncated) and self.episode_log:
+            self._log(success)
+        return self._observation(), float(success), success, truncated, self._info(success)
+
+    def _success(self) -> bool:
+        from tamma_lerobot.sim.tamma_room.oracle import task_success
+
+        if self._steps % 5 and self.task_kind != "pour":  # judged twice a second: it is a few ms
+            return False
+        ok = task_success(self.sim, self.task, self._todo)
+        if ok and self.task_kind != "pour":
+            ok = self.sim.gripper_width() > 0.03 and self.sim.is_stable()  # let go, and it stays there
+        return bool(ok)
+
+    def _log(self, success: bool) -> None:
+        rec = {"task_kind": self.task_kind, "seed": self._seed, "room_seed": self.sim.episode_seed,
+               "task": self.task, "instruction": self._instruction, "success": success, "steps": self._steps,
+               "completion_time_s": self._completion, "noise": self.noise}
+        policy_report = rigs.get(self.rig, "policy_report")
+        if policy_report:
+            rec["policy"] = policy_report
+        with open(self.episode_log, "a") as f:
+            f.write(json.dumps(rec, default=float) + "\n")
+
+    def render(self) -> np.ndarray:
+        return self._last_rgb if self._last_rgb is not None else self.sim.render_wrist()["rgb"]
+
+    def close(self):
+        self.sim.close()
+
+
+@EnvConfig.register_subclass("tamma_room")
+@dataclass
+class TammaRoomEnvConfig(EnvConfig):
+    """TaMMa's simulated room: ``task`` in pick_place, stack, pour, tidy_up; ``layout`` three_tables
+    (or four_subscenes); ``noise`` turns on the D435-like depth noise of the wrist camera;
+    ``scan_views`` per subscene for the episode's scan."""
+
+    task: str = "pick_place"
+    layout: str = "three_tables"
+    fps: int = 10
+    episode_length: int | None = None
+    width: int = 320
+    height: int = 240
+    noise: bool = False
+    scan_views: int = 20
+    room_views: int = 3
+    rig: str = "default"
+    episode_log: str | None = None
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=lambda: {
+        ACTION: ACTION, "agent_pos": OBS_STATE, "wrist": OBS_WRIST, "wrist_depth": OBS_DEPTH,
+        "wrist_pose": OBS_POSE})
+
+    def __post_init__(self):
+        if self.task not in TASK_KINDS:
+            raise ValueError(f"env.task={self.task!r}: use one of {TASK_KINDS}")
+        self.features = {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),
+            "wrist": PolicyFeature(type=FeatureType.VISUAL, shape=(self.height, self.width, 3)),
+            "wrist_depth": PolicyFeature(type=FeatureType.STATE, shape=(self.height, self.width)),
+            "wrist_pose": PolicyFeature(type=FeatureType.STATE, shape=(7,)),
+        }
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {"task": self.task, "layout": self.layout, "width": self.width, "height": self.height,
+                "control_hz": float(self.fps), "episode_length": self.episode_length, "noise": self.noise,
+                "scan_views": self.scan_views, "room_views": self.room_views, "rig": self.rig,
+                "episode_log": self.episode_log}
+
+    def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
+        if n_envs != 1 or use_async_envs:
+            raise ValueError("env.type=tamma_room runs one episode at a time in the evaluating process (the policy "
+                             "reads the episode's scan and base map from it): use --eval.batch_size=1 and "
+                             "--eval.use_async_envs=false")
+        fns = [functools.partial(TammaRoomEnv, **self.gym_kwargs)]
+        return {self.type: {0: gym.vector.SyncVectorEnv(fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)}}

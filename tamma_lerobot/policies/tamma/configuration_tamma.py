@@ -1,0 +1,111 @@
+"""Configuration of the TaMMa policy (target-driven multi-subscene mobile manipulation) for LeRobot.
+
+TaMMa is not trained end to end: ``lerobot-eval --policy.type=tamma`` runs it directly. Its
+``select_action`` parses the instruction, queries the scene memory built from the episode's scan,
+drives the base towards the coarse target while the target's subscene is refined ("moving while
+optimising"), estimates the object's pose from depth, imagines the placement by editing the scene
+memory, and executes the arm plan through the planners (``policies/tamma/README`` in the docs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.optim.optimizers import AdamWConfig
+
+WORLDS = ("perception", "oracle")
+SEGMENTERS = ("classical", "unet", "open_vocab")
+COMPLETERS = ("none", "classical", "shape_prior", "diffusion")
+
+
+@PreTrainedConfig.register_subclass("tamma")
+@dataclass
+class TammaConfig(PreTrainedConfig):
+    """TaMMa policy configuration.
+
+    What usually needs changing: ``depth_completion`` (off = the paper's "Ours*" ablation),
+    ``refine_iters`` (CPU time vs. pose accuracy), ``concurrent`` (moving while optimising on/off,
+    for the timing comparison), ``cache_dir``.
+
+    Args:
+        world: "perception" (default: everything from the scan and the wrist camera) or "oracle"
+            (ground-truth poses read from the simulator, an UPPER BOUND only; needs
+            ``--env.type=tamma_room`` with the simulator on the same rig).
+        segmenter: "classical" (offline: support plane, clusters, colour and shape), "unet"
+            (trained locally on simulator renders; ``segmenter_weights``) or "open_vocab" (a detector +
+            segmenter from the local directory ``segmenter_weights``).
+        depth_completion: "shape_prior" (mask-guided support plane + category prior, for transparent
+            and reflective objects), "classical" (morphological hole filling), "diffusion" (a local
+            Marigold-style checkpoint in ``completion_weights``) or "none".
+        refine_iters: Gaussian refinement iterations of the target's subscene (fine stage).
+        imagine: estimate placement poses by editing the scene memory ("imagine before you do it");
+            False places at the rule's pose computed from the destination's estimated pose.
+        imagine_iters: fine-tune iterations of the edited subscene (paper: 150).
+        concurrent: drive towards the coarse target while the subscene is refined (paper); False
+            refines first, then drives (the sequential baseline).
+        train_resolution: (width, height) at which the scene memory renders for optimisation.
+        cache_dir: where scene memories built from scans are kept (keyed by the scan's content).
+        scan_root: a scan recorded with ``--teleop.type=tamma_scanner`` (real robot); in the
+            simulator the env provides the episode's scan.
+        control_hz: the robot's control rate (one action per period).
+        rig: the rig name the env/robot publishes the scan and base map on.
+        verbose: log each stage.
+    """
+
+    world: str = "perception"
+    segmenter: str = "classical"
+    segmenter_weights: str | None = None
+    depth_completion: str = "shape_prior"
+    completion_weights: str | None = None
+    refine_iters: int = 100
+    imagine: bool = True
+    imagine_iters: int = 150
+    concurrent: bool = True
+    train_resolution: tuple[int, int] = (160, 120)
+    cache_dir: str = "~/.cache/tamma_lerobot/scene_memory"
+    scan_root: str | None = None
+    control_hz: float = 10.0
+    rig: str = "default"
+    verbose: bool = False
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {"VISUAL": NormalizationMode.IDENTITY, "STATE": NormalizationMode.IDENTITY,
+                                 "ACTION": NormalizationMode.IDENTITY})
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.world not in WORLDS:
+            raise ValueError(f"policy.world={self.world!r}: use one of {WORLDS}")
+        if self.segmenter not in SEGMENTERS:
+            raise ValueError(f"policy.segmenter={self.segmenter!r}: use one of {SEGMENTERS}")
+        if self.depth_completion not in COMPLETERS:
+            raise ValueError(f"policy.depth_completion={self.depth_completion!r}: use one of {COMPLETERS}")
+        if self.refine_iters < 0 or self.imagine_iters < 0:
+            raise ValueError("policy.refine_iters and policy.imagine_iters must be >= 0")
+
+    def validate_features(self) -> None:
+        need = ("observation.state",)
+        missing = [k for k in need if k not in self.input_features]
+        if self.input_features and missing:
+            raise ValueError(f"tamma needs {missing} (arm joints, gripper, base pose): use --env.type=tamma_room "
+                             "or the tamma_mobile_panda robot")
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(lr=0.0)  # nothing to train: TaMMa optimises its scene memory at run time
+
+    def get_scheduler_preset(self):
+        return None
+
+    @property
+    def observation_delta_indices(self) -> None:
+        return None
+
+    @property
+    def action_delta_indices(self) -> None:
+        return None
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

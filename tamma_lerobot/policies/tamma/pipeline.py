@@ -1,0 +1,179 @@
+"""One TaMMa task episode, from instruction to done, as a job for ``executor.RobotLink``.
+
+Stages (each timed into the report's ``timings_s``, wall clock):
+
+1. ``parse``: the instruction into a task (``perception.query.parse_instruction``).
+2. ``memory``: the scene memory of the scan (built once per scan, then loaded from the cache) with
+   its semantic instances.
+3. ``query``: the object and destination instances, their coarse positions and subscenes, answered
+   by the initial (coarse) Gaussians.
+4. ``navigation`` + ``refinement``: the base drives towards the coarse target while the target's
+   subscene is refined and the poses are estimated from depth (``concurrent=True``, the paper's
+   "moving while optimising"), or one after the other (``concurrent=False``).
+5. ``imagination``: the placement pose from the edited scene memory (``imagine=True``).
+6. ``execution``: the perceived-world task runner grasps, carries, places or pours; its planning
+   time is reported apart (``planning``).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from contextlib import contextmanager
+
+import numpy as np
+
+from tamma_lerobot import rig as rigs
+
+from .runner import PerceptionTaskRunner, WorldModel
+
+
+class TaskAborted(RuntimeError):
+    """The task cannot be done as asked (unknown or ambiguous object, bad scan...): the robot stays
+    where it is and the report says why."""
+
+
+class Timer:
+    def __init__(self):
+        self.t0 = time.perf_counter()
+        self.timings: dict[str, float] = {}
+        self.marks: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str):
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t
+
+    def mark(self, name: str) -> None:
+        self.marks.setdefault(name, time.perf_counter() - self.t0)
+
+
+def make_episode_job(cfg, instruction: str, publish):
+    def job(robot):
+        report = {"instruction": instruction, "world": cfg.world, "success": False, "stage": None, "message": ""}
+        timer = Timer()
+        runner = None
+        try:
+            out, runner = _episode(cfg, instruction, robot, timer, report)
+            report.update({k: v for k, v in out.items() if k in ("success", "stage", "message", "liquid_ml")})
+        except TaskAborted as err:
+            report.update(stage="abort", message=str(err))
+        finally:
+            robot.set_base_velocity(0.0, 0.0)
+            report["timings_s"] = {k: round(v, 3) for k, v in timer.timings.items()}
+            report["marks_s"] = {k: round(v, 3) for k, v in timer.marks.items()}
+            report["wall_s"] = round(time.perf_counter() - timer.t0, 3)
+            report["sim_s"] = round(robot.time_s, 2)
+            if runner is not None:
+                report["timings_s"]["planning"] = round(runner.stats.plan_wall_s, 3)
+            publish(report)
+        return report
+
+    return job
+
+
+def _episode(cfg, instruction: str, robot, timer: Timer, report: dict):
+    from tamma_lerobot.perception.query import parse_instruction
+
+    with timer.stage("parse"):
+        try:
+            task_words = parse_instruction(instruction)
+        except ValueError as err:
+            raise TaskAborted(str(err)) from err
+    base_map = rigs.require(cfg.rig, "base_map", "base map", "run with --env.type=tamma_room, or publish the "
+                            "Hermes map (robot backend base_map())")
+    if cfg.world == "oracle":
+        world, task = _oracle_world(cfg, task_words, base_map)
+        perceive = None
+    else:
+        from .perceive import Perception
+
+        perceive = Perception(cfg, timer)
+        with timer.stage("memory"):
+            perceive.load_scan(rigs.require(cfg.rig, "scan", "scan", "run with --env.type=tamma_room (it scans each "
+                                            "episode's room) or set --policy.scan_root to a recorded scan"))
+        with timer.stage("query"):
+            world, task = perceive.coarse_world(task_words, base_map)
+    report["task"] = task
+    pour_source = task["object"] if task["kind"] == "pour" else None
+    runner = PerceptionTaskRunner(robot, world, pour_source=pour_source, verbose=cfg.verbose)
+    if perceive is not None:
+        _refine_while_moving(cfg, perceive, runner, world, task, timer, report)
+        if cfg.imagine and task["kind"] in ("pick_place", "stack"):
+            with timer.stage("imagination"):
+                runner.placement_override = perceive.imagine(world, task, report)
+    timer.mark("execution_start")
+    with timer.stage("execution"):
+        out = runner.run(task)
+    return out, runner
+
+
+def _coarse_target(world: WorldModel, task: dict) -> np.ndarray:
+    if task["kind"] == "tidy_up":
+        t = world.tables[task["table"]]
+        return np.array([*t["centre"], t["height"]])
+    return np.asarray(world.objects[task["object"]]["centre"], float)
+
+
+def _refine_while_moving(cfg, perceive, runner, world, task, timer, report) -> None:
+    """Refine the subscenes the task touches; with ``concurrent`` the base drives towards the coarse
+    target meanwhile (the refinement runs in a thread; torch releases the GIL while it computes)."""
+    subscenes = perceive.task_subscenes(world, task)
+    err: list[BaseException] = []
+
+    def refine():
+        try:
+            with timer.stage("refinement"):
+                perceive.refine(world, task, subscenes)
+        except BaseException as e:  # noqa: BLE001 - re-raised in the runner's thread
+            err.append(e)
+
+    target = _coarse_target(world, task)
+    if cfg.concurrent:
+        th = threading.Thread(target=refine, name="tamma-refine", daemon=True)
+        th.start()
+        timer.mark("first_base_motion")
+        with timer.stage("navigation"):
+            try:
+                runner.navigate_to_reach(target, what="coarse target")
+            except Exception as e:  # noqa: BLE001 - the runner will navigate again with the refined pose
+                report["coarse_navigation"] = str(e)
+        with timer.stage("wait_refinement"):
+            th.join()
+    else:
+        refine()
+        timer.mark("first_base_motion")
+        with timer.stage("navigation"):
+            try:
+                runner.navigate_to_reach(target, what="coarse target")
+            except Exception as e:  # noqa: BLE001
+                report["coarse_navigation"] = str(e)
+    if err:
+        raise TaskAborted(f"refinement failed: {err[0]}") from err[0]
+
+
+def _oracle_world(cfg, task_words: dict, base_map):
+    """UPPER BOUND: ground-truth poses from the simulator on the rig, named as the instruction names them."""
+    from tamma_lerobot.envs.tamma_room import describe
+
+    sim = rigs.require(cfg.rig, "room_sim", "simulator", "policy.world=oracle needs the simulated room in this process "
+                       "(--env.type=tamma_room)")
+    objs = {o["name"]: o for o in sim.ground_truth_objects()}
+    tables = {t["name"]: t for t in sim.ground_truth_tables()}
+
+    def find(words: str) -> str:
+        hits = [n for n in objs if describe(sim.object_specs[n]) == words or n == words.replace(" ", "_")]
+        if len(hits) != 1:
+            raise TaskAborted(f"{words!r} names {len(hits)} objects in the room")
+        return hits[0]
+
+    task = {"kind": task_words["kind"]}
+    if task["kind"] == "tidy_up":
+        task.update(table=task_words["table"], into=find(task_words["target"]))
+    else:
+        task.update(object=find(task_words["object"]), target=find(task_words["target"]))
+    world = WorldModel(objects=objs, tables=tables, base_map=base_map)
+    return world, task

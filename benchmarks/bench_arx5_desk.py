@@ -58,7 +58,7 @@ def record(task: str, out: Path, a) -> None:
         n -= have
     sh([BIN / "lerobot-record", *resume, "--robot.type=tamma_arx5_follower", f"--robot.task={task}", "--robot.id=bench",
         f"--robot.sim_seed={a.demo_seed}", "--teleop.type=tamma_arx5_leader", f"--dataset.repo_id=local/desk_{task}",
-        f"--dataset.root={root}", f"--dataset.num_episodes={n}", f"--dataset.episode_time_s={EPISODE_S[task]}",
+        f"--dataset.root={root}", f"--dataset.num_episodes={n}", f"--dataset.episode_time_s={EPISODE_S[task] * a.episode_scale:g}",
         "--dataset.reset_time_s=0", "--dataset.fps=10", "--dataset.push_to_hub=false",
         f"--dataset.single_task={TASK_TEXT[task]}", "--display_data=false", "--play_sounds=false",
         f"--robot.sim_noise={str(a.d435_demos).lower()}"],
@@ -147,6 +147,9 @@ def main():
     ap.add_argument("--stages", nargs="+", default=["record", "pointclouds", "train", "eval"])
     ap.add_argument("--demos", type=int, default=None, help="override the paper's demo counts")
     ap.add_argument("--demo-seed", type=int, default=0)
+    ap.add_argument("--episode-scale", type=float, default=1.0,
+                    help="longer recorded episodes (lerobot-record ends them by wall time: on a loaded machine the "
+                         "simulated expert gets fewer seconds)")
     ap.add_argument("--n-points", type=int, default=1024)
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--batch-size", type=int, default=128)

@@ -1,0 +1,169 @@
+"""The tamma policy's plumbing: the runner thread <-> select_action handshake, the tamma_room env,
+the perceived-world runner (fed here with a world copied from ground truth, so that only the
+plumbing is under test), and the instruction forms."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from tamma_lerobot.policies.tamma.executor import Observation, RobotLink
+
+
+def _obs(q=None, g=0.08, base=(0.0, 0.0, 0.0)):
+    return Observation(np.zeros(7) if q is None else np.asarray(q, float), g, np.asarray(base, float))
+
+
+def test_robot_link_hands_over_one_command_per_observation_then_holds():
+    seen = []
+
+    def job(robot):
+        for k in range(3):
+            robot.set_arm_target(np.full(7, 0.1 * (k + 1)))
+            robot.set_base_velocity(0.5, 5.0)  # w is clipped to 1 rad/s
+            robot.step()
+            seen.append(robot.arm_q()[0])
+        return {"success": True}
+
+    link = RobotLink(job, control_period_s=0.1)
+    actions = [link.exchange(_obs(q=np.full(7, -k))) for k in range(5)]
+    assert [round(float(a[0]), 3) for a in actions[:3]] == [0.1, 0.2, 0.3]
+    assert actions[0][9] == pytest.approx(1.0) and actions[0][8] == pytest.approx(0.5)
+    assert seen == [-1.0, -2.0, -3.0]  # the runner saw each new observation after its step
+    assert link.done.is_set() and link.result == {"success": True}
+    # done: hold where the arm is, base stopped
+    assert np.allclose(actions[4][:7], -4.0) and actions[4][8] == 0 and actions[4][9] == 0
+    assert link.proxy.time_s == pytest.approx(0.3)
+
+
+def test_robot_link_stop_releases_a_waiting_runner_and_reports_errors():
+    def forever(robot):
+        while True:
+            robot.step()
+
+    link = RobotLink(forever, control_period_s=0.1)
+    link.exchange(_obs())
+    link.stop()
+    assert link.done.wait(2.0) and link.error is None
+
+    def broken(robot):
+        robot.step()
+        raise ValueError("no grasp")
+
+    link = RobotLink(broken, control_period_s=0.1)
+    link.exchange(_obs())
+    a = link.exchange(_obs(q=np.full(7, 0.2)))
+    assert link.done.is_set() and "ValueError: no grasp" in link.error
+    assert np.allclose(a[:7], 0.2) and a[8] == 0.0  # the robot holds still
+    assert threading.active_count() < 50
+
+
+def test_instructions_name_objects_in_the_four_forms():
+    from tamma_lerobot.envs.tamma_room import instruction
+    from tamma_lerobot.sim.tamma_room import objects as O
+
+    specs = O.catalogue()
+    assert instruction({"kind": "pick_place", "object": "red_cup", "target": "plate"}, specs) == \
+        "Move the red cup to the white plate"
+    assert instruction({"kind": "stack", "object": "green_cube", "target": "blue_cube"}, specs) == \
+        "Stack the green cube onto the blue cube"
+    assert instruction({"kind": "pour", "object": "bottle", "target": "white_mug"}, specs) == \
+        "Pour the liquid in the green bottle into the white mug"
+    assert instruction({"kind": "tidy_up", "table": "table_1", "into": "basket"}, specs) == \
+        "Tidy up table_1 with the brown basket"
+
+
+def test_map_obstacles_cover_the_room_obstacles_and_walls():
+    from tamma_lerobot.policies.tamma.runner import map_obstacle_shapes
+    from tamma_lerobot.robots.mobile_panda.backends import sim_base_map
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+    with TammaRoomSim(seed=1, width=64, height=48) as sim:
+        sim.reset(1)
+        tables = {t["name"]: t for t in sim.ground_truth_tables()}
+        shapes = map_obstacle_shapes(sim_base_map(sim), tables, None)
+        walls = [s for s in shapes if s["owner"] == "wall"]
+        boxes = [s for s in shapes if s["owner"] == "obstacle"]
+        assert len(walls) == 4
+        for ob in sim.ground_truth_obstacles():  # every obstacle's centre lies in one box's footprint
+            c = np.asarray(ob["centre"][:2])
+            inside = []
+            for b in boxes:
+                T = b["T"]
+                local = np.linalg.solve(T, np.r_[c, T[2, 3], 1.0])[:2]
+                inside.append(bool(np.all(np.abs(local) <= np.asarray(b["size"][:2]) / 2 + 1e-6)))
+            assert any(inside), ob["name"]
+        for t in tables.values():  # no box stands on a table
+            for b in boxes:
+                assert math.dist(b["T"][:2, 3], t["centre"]) > 0.3
+
+
+def test_env_observation_action_and_ground_truth_success():
+    from tamma_lerobot import rig
+    from tamma_lerobot.envs.tamma_room import ACTION_DIM, TammaRoomEnv
+
+    env = TammaRoomEnv(task="stack", width=64, height=48, scan_views=0, room_views=0)
+    try:
+        obs, info = env.reset(seed=2)
+        assert obs["pixels"]["wrist"].shape == (48, 64, 3) and obs["wrist_depth"].shape == (48, 64)
+        assert obs["agent_pos"].shape == (11,) and obs["wrist_pose"].shape == (7,)
+        assert info["instruction"].startswith("Stack the ") and not info["is_success"]
+        assert rig.get("default", "base_map") is not None and rig.get("default", "scan")["views"] == []
+        a = np.r_[env.sim.arm_q() + 1.0, 0.08, 0.3, 0.0]  # a 1 rad jump is clipped to 0.2 rad
+        obs, r, term, trunc, info = env.step(a.astype(np.float32))
+        assert len(a) == ACTION_DIM and np.abs(env.sim.arm_target() - obs["agent_pos"][:7]).max() < 0.21
+        with pytest.raises(ValueError, match="NaN"):
+            env.step(np.full(ACTION_DIM, np.nan, np.float32))
+        # success only from the simulator: put the cube on the other one by hand
+        T = env.sim.ground_truth_objects()
+        objs = {o["name"]: o for o in T}
+        a_, b_ = env.task["object"], env.task["target"]
+        Tb = objs[b_]["T_map_obj"].copy()
+        Tb[2, 3] += objs[b_]["size"][2] + 0.001
+        env.sim.teleport_object(a_, Tb)
+        hold = np.r_[env.sim.arm_q(), 0.08, 0.0, 0.0].astype(np.float32)
+        done = False
+        for _ in range(20):
+            obs, r, term, trunc, info = env.step(hold)
+            if term:
+                done = True
+                break
+        assert done and info["is_success"]
+    finally:
+        env.close()
+
+
+def test_perceived_runner_on_a_copied_world_solves_a_stack_through_the_policy_link():
+    """The runner sees only the WorldModel (copied from ground truth here) and the robot's
+    observations, through the same RobotLink the policy uses; the env judges."""
+    from tamma_lerobot import rig
+    from tamma_lerobot.envs.tamma_room import TammaRoomEnv
+    from tamma_lerobot.policies.tamma.runner import PerceptionTaskRunner, WorldModel
+
+    env = TammaRoomEnv(task="stack", width=64, height=48, scan_views=0, room_views=0)
+    try:
+        obs, info = env.reset(seed=2)
+        world = WorldModel(objects={o["name"]: o for o in env.sim.ground_truth_objects()},
+                           tables={t["name"]: t for t in env.sim.ground_truth_tables()},
+                           base_map=rig.get("default", "base_map"))
+        task = env.task
+        link = RobotLink(lambda robot: PerceptionTaskRunner(robot, world).run(task), env.sim.control_period_s)
+        for _ in range(env._max_episode_steps):
+            a = obs["agent_pos"]
+            obs, r, term, trunc, info = env.step(link.exchange(Observation(a[:7], float(a[7]), a[8:11])))
+            if term or link.done.is_set():
+                break
+        link.stop()
+        assert link.error is None, link.error
+        if not term:  # the runner finished before the env saw success (it ends an episode at success)
+            assert link.result is not None and link.result["stage"] is None, link.result
+        for _ in range(20):  # let it settle: the env judges twice a second
+            if info["is_success"]:
+                break
+            obs, r, term, trunc, info = env.step(link.proxy.hold_action())
+        assert info["is_success"]
+    finally:
+        env.close()

@@ -172,7 +172,7 @@ def _oracle_world(cfg, task_words: dict, base_map):
 
     task = {"kind": task_words["kind"]}
     if task["kind"] == "tidy_up":
-        task.update(table=task_words["table"], into=find(task_words["target"]))
+        task.update(table=task_words["table"], into=find(task_words["into"]))
     else:
         task.update(object=find(task_words["object"]), target=find(task_words["target"]))
     world = WorldModel(objects=objs, tables=tables, base_map=base_map)

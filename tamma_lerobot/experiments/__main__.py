@@ -1,0 +1,5 @@
+import sys
+
+from tamma_lerobot.experiments.cli import main
+
+sys.exit(main())

@@ -56,6 +56,17 @@ def make_episode_job(cfg, instruction: str, publish):
         report = {"instruction": instruction, "world": cfg.world, "success": False, "stage": None, "message": ""}
         timer = Timer()
         runner = None
+
+        def snapshot(runner_=None):
+            report["timings_s"] = {k: round(v, 3) for k, v in timer.timings.items()}
+            report["marks_s"] = {k: round(v, 3) for k, v in timer.marks.items()}
+            report["wall_s"] = round(time.perf_counter() - timer.t0, 3)
+            report["sim_s"] = round(robot.time_s, 2)
+            if runner_ is not None:
+                report["timings_s"]["planning"] = round(runner_.stats.plan_wall_s, 3)
+            publish({k: v for k, v in report.items() if k != "snapshot"})
+
+        report["snapshot"] = snapshot  # the episode publishes what it has before execution starts
         try:
             out, runner = _episode(cfg, instruction, robot, timer, report)
             report.update({k: v for k, v in out.items() if k in ("success", "stage", "message", "liquid_ml")})
@@ -63,13 +74,8 @@ def make_episode_job(cfg, instruction: str, publish):
             report.update(stage="abort", message=str(err))
         finally:
             robot.set_base_velocity(0.0, 0.0)
-            report["timings_s"] = {k: round(v, 3) for k, v in timer.timings.items()}
-            report["marks_s"] = {k: round(v, 3) for k, v in timer.marks.items()}
-            report["wall_s"] = round(time.perf_counter() - timer.t0, 3)
-            report["sim_s"] = round(robot.time_s, 2)
-            if runner is not None:
-                report["timings_s"]["planning"] = round(runner.stats.plan_wall_s, 3)
-            publish(report)
+            report.pop("snapshot", None)
+            snapshot(runner)
         return report
 
     return job
@@ -106,6 +112,9 @@ def _episode(cfg, instruction: str, robot, timer: Timer, report: dict):
             with timer.stage("imagination"):
                 runner.placement_override = perceive.imagine(world, task, report)
     timer.mark("execution_start")
+    if perceive is not None:
+        report["perception"] = perceive.report
+    report["snapshot"](runner)
     with timer.stage("execution"):
         out = runner.run(task)
     return out, runner

@@ -1,0 +1,265 @@
+"""TaMMa's perception for one episode: scan -> scene memory + semantics -> coarse world -> refined
+poses -> imagined placement. Nothing here reads the simulator.
+
+- ``load_scan``: segment every scan view (``policy.segmenter``) and fuse the masks into instances
+  (``perception.semantics``); build or load the scene memory of the scan with those instance ids on
+  its Gaussians (``perception.scene_memory``, cached under ``policy.cache_dir`` by the scan's
+  content); table tops from each subscene's points (``perception.tables``).
+- ``coarse_world``: the instruction's phrases resolved to instances (``perception.query``); every
+  instance becomes a world object with its category template's size, standing at its fused centre on
+  its table (the coarse pose: no yaw beyond the instance's footprint axis).
+- ``refine``: the subscenes the task touches are completed (``policy.depth_completion`` on every scan
+  view, mask-guided per instance) and refined (Gaussian optimisation on the completed views); then,
+  per object of the task, the depth rendered from the refined memory at that subscene's views, within
+  the instance's pixels, is fused into one cloud and the category-level pose and size are estimated
+  from it (``perception.pose``, support plane = the table top).
+- ``imagine``: see ``perception.imagine``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from .runner import WorldModel, template_spec
+
+logger = logging.getLogger(__name__)
+
+SMALL = ("cube", "sponge", "toy")
+
+
+def _obj_name(inst) -> str:
+    return f"{inst.description.replace(' ', '_')}#{inst.id}"
+
+
+def _T(x, y, z, yaw=0.0) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+class Perception:
+    def __init__(self, cfg, timer=None):
+        self.cfg = cfg
+        self.timer = timer
+        self.views = []
+        self.semantics = None
+        self.memory = None
+        self.tables: dict = {}
+        self.names: dict[int, str] = {}
+        self.report: dict = {}
+
+    # ---- scan -> memory -----------------------------------------------------------------------
+    def load_scan(self, scan) -> None:
+        from tamma_lerobot.perception.pointcloud import depth_to_points
+        from tamma_lerobot.perception.scene_memory import SceneMemory, views_key
+        from tamma_lerobot.perception.semantics import build_semantics
+        from tamma_lerobot.perception.tables import estimate_table
+        from tamma_lerobot.perception.views import validate_views, views_from_dataset
+
+        if isinstance(scan, dict):
+            views = scan.get("views") or []
+        else:
+            views = views_from_dataset(scan)
+        if not views and self.cfg.scan_root:
+            views = views_from_dataset(self.cfg.scan_root)
+        self.views = validate_views(list(views))
+        cache = Path(self.cfg.cache_dir).expanduser()
+        cache.mkdir(parents=True, exist_ok=True)
+        key = views_key(self.views, None, {"segmenter": self.cfg.segmenter, "weights": self.cfg.segmenter_weights})
+        sem_path = cache / f"semantics_{key[:20]}.pkl"
+        if sem_path.exists():
+            self.semantics = pickle.loads(sem_path.read_bytes())
+            self.report["semantics_cached"] = True
+        else:
+            seg = self._segmenter()
+            self.semantics = build_semantics(self.views, seg)
+            sem_path.write_bytes(pickle.dumps(self.semantics))
+            self.report["semantics_cached"] = False
+        self.names = {i.id: _obj_name(i) for i in self.semantics.instances}
+        self.memory = SceneMemory.build_or_load(self.views, cache, labels=self.semantics.instance_images,
+                                                instance_names=self.names)
+        self.report["memory_cached"] = bool(self.memory.from_cache)
+        self.report["n_gaussians"] = int(self.memory.n_gaussians)
+        for sub in sorted({v.subscene for v in self.views if v.subscene and v.subscene != "room"}):
+            pts = []
+            for v in self.views:
+                if v.subscene == sub:
+                    p, ok = depth_to_points(v.depth[::2, ::2].copy(), _half(v.intrinsics), depth_unit="m",
+                                            T_base_cam=v.T_map_cam)
+                    pts.append(np.asarray(p)[np.asarray(ok)])
+            aim = self.semantics.subscenes.get(sub, {}).get("centre")
+            self.tables[sub] = estimate_table(np.concatenate(pts), sub, near_xy=None if aim is None else aim[:2])
+
+    def _segmenter(self):
+        from tamma_lerobot.perception.segmentation.base import get_segmenter
+
+        kw = {}
+        if self.cfg.segmenter in ("unet", "open_vocab") and self.cfg.segmenter_weights:
+            kw["weights" if self.cfg.segmenter == "unet" else "model_dir"] = self.cfg.segmenter_weights
+        return get_segmenter(self.cfg.segmenter, **kw)
+
+    # ---- coarse -----------------------------------------------------------------------------------
+    def _object(self, inst) -> dict:
+        spec = template_spec(inst.category, inst.extent)
+        table = self.tables.get(inst.subscene)
+        z = float(table["height"]) if table is not None else float(inst.support_height or inst.centre[2] - spec.size[2] / 2)
+        T = _T(float(inst.centre[0]), float(inst.centre[1]), z, float(inst.yaw))
+        return {"name": self.names[inst.id], "instance": inst.id, "category": inst.category, "colour": inst.colour,
+                "size": tuple(float(s) for s in spec.size), "T_map_obj": T,
+                "centre": (T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3], "table": inst.subscene,
+                "surface": "top", "estimated": "coarse"}
+
+    def coarse_world(self, task_words: dict, base_map) -> tuple[WorldModel, dict]:
+        from tamma_lerobot.perception.query import QueryError, resolve_instruction
+
+        from .pipeline import TaskAborted
+
+        try:
+            r = resolve_instruction(task_words, self.semantics)
+        except QueryError as err:
+            raise TaskAborted(str(err)) from err
+        objs = {self.names[i.id]: self._object(i) for i in self.semantics.instances
+                if i.subscene in self.tables and i.category in _TEMPLATE_CATEGORIES}
+        task = {"kind": r["kind"]}
+        if r["kind"] == "tidy_up":
+            task.update(table=r["table"], into=self.names[r["into"].instance.id])
+        else:
+            task.update(object=self.names[r["object"].instance.id], target=self.names[r["target"].instance.id])
+        missing = [n for k, n in task.items() if k in ("object", "target", "into") and n not in objs]
+        if missing:
+            raise TaskAborted(f"{missing} is not on a table of the scan: the robot only manipulates on tables")
+        world = WorldModel(objects=objs, tables=dict(self.tables), base_map=base_map, points=self._scan_points())
+        self.report["coarse"] = {n: np.round(o["centre"], 3).tolist() for n, o in objs.items()
+                                 if n in task.values()}
+        return world, task
+
+    def _scan_points(self) -> np.ndarray:
+        return self.memory.model.means.detach().cpu().numpy()[::4]
+
+    # ---- fine -------------------------------------------------------------------------------------
+    @staticmethod
+    def task_subscenes(world: WorldModel, task: dict) -> list[str]:
+        names = [task.get(k) for k in ("object", "target", "into")]
+        subs = [world.objects[n]["table"] for n in names if n in world.objects]
+        if task.get("table"):
+            subs.append(task["table"])
+        return sorted({s for s in subs if s})
+
+    def task_objects(self, world: WorldModel, task: dict) -> list[str]:
+        names = [task[k] for k in ("object", "target", "into") if task.get(k)]
+        if task["kind"] == "tidy_up":
+            names += [n for n, o in world.objects.items() if o["table"] == task["table"] and o["category"] in SMALL]
+        return list(dict.fromkeys(names))
+
+    def _complete_views(self, subscene: str) -> None:
+        if self.cfg.depth_completion == "none":
+            return
+        from tamma_lerobot.perception.depth_completion import make_completer
+
+        kw = {"weights_dir": self.cfg.completion_weights} if self.cfg.depth_completion == "diffusion" else {}
+        completer = make_completer(self.cfg.depth_completion, **kw)
+        insts = {i.id: i for i in self.semantics.instances}
+        index = {id(v): i for i, v in enumerate(self.views)}  # the semantics' per-view images follow self.views
+        for k, v in enumerate(self.memory.views):
+            if v.subscene != subscene:
+                continue
+            lab = self.semantics.instance_images[index.get(id(v), k)]
+            d = v.depth
+            for iid in np.unique(lab[lab >= 0]):
+                inst = insts.get(int(iid))
+                mask = lab == iid
+                if inst is None or not (mask & (d <= 0)).any():
+                    continue
+                try:
+                    d = completer.complete(d, rgb=v.rgb, mask=mask, intrinsics=v.intrinsics, T_map_cam=v.T_map_cam,
+                                           category=inst.category)
+                except Exception as err:  # noqa: BLE001 - keep the measured depth of this view
+                    logger.info("depth completion of %s in %s failed: %s", inst.description, v.name, err)
+            if self.cfg.depth_completion != "shape_prior":
+                d = completer.complete(d, rgb=v.rgb, intrinsics=v.intrinsics, T_map_cam=v.T_map_cam)
+            v.depth = d.astype(np.float32)
+
+    def refine(self, world: WorldModel, task: dict, subscenes: list[str]) -> None:
+        from tamma_lerobot.perception.pose import PoseError, estimate_pose
+
+        for sub in subscenes:
+            self._complete_views(sub)
+            if self.cfg.refine_iters:
+                w, h = self.cfg.train_resolution
+                scale = min(1.0, w / max(v.intrinsics.width for v in self.memory.views_of(sub)))
+                self.memory.refine(sub, iters=int(self.cfg.refine_iters), train_scale=scale)
+        poses = {}
+        for name in self.task_objects(world, task):
+            o = world.objects.get(name)
+            if o is None or o["table"] not in subscenes:
+                continue
+            pts = self.instance_cloud(o["instance"], o["table"])
+            table = self.tables[o["table"]]
+            try:
+                est = estimate_pose(pts, o["category"], plane=np.array([0.0, 0.0, 1.0, -table["height"]]))
+            except PoseError as err:
+                poses[name] = {"error": str(err)}
+                continue
+            spec = template_spec(o["category"], est.size)
+            T = np.asarray(est.T_map_obj, float)
+            world.objects[name].update(T_map_obj=T, size=tuple(float(s) for s in spec.size),
+                                       centre=(T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3], estimated="refined",
+                                       est_size=tuple(float(s) for s in est.size))
+            poses[name] = {"centre": np.round(world.objects[name]["centre"], 4).tolist(), "yaw": round(est.yaw, 3),
+                           "score": round(float(est.score), 3), "n_points": int(est.n_points)}
+        self.report["refined"] = poses
+
+    def instance_cloud(self, instance_id: int, subscene: str, max_points: int = 4000) -> np.ndarray:
+        """Map points of one instance: the refined memory's median depth at the subscene's views,
+        within the pixels the memory attributes to the instance."""
+        from tamma_lerobot.perception.pointcloud import depth_to_points
+
+        pts = []
+        for v in self.memory.views_of(subscene):
+            r = self.memory.render(v.T_map_cam, v.intrinsics, subscenes=[subscene])
+            m = (r["instance"] == instance_id) & (r["depth_median"] > 0)
+            if m.sum() < 10:
+                continue
+            d = np.where(m, r["depth_median"], 0.0).astype(np.float32)
+            p, ok = depth_to_points(d, v.intrinsics, depth_unit="m", T_base_cam=v.T_map_cam)
+            pts.append(np.asarray(p)[np.asarray(ok)])
+        if not pts:
+            from tamma_lerobot.perception.pose import PoseError
+
+            raise PoseError(f"instance {self.names.get(instance_id, instance_id)} is not visible in the refined memory "
+                            f"of {subscene}")
+        P = np.concatenate(pts)
+        if len(P) > max_points:
+            P = P[np.random.default_rng(0).choice(len(P), max_points, replace=False)]
+        return P
+
+    # ---- imagination ------------------------------------------------------------------------------
+    def imagine(self, world: WorldModel, task: dict, report: dict) -> dict | None:
+        from tamma_lerobot.perception import imagine as im
+
+        try:
+            res = im.imagine_placement(self.memory, world, task, iters=int(self.cfg.imagine_iters))
+        except im.ImaginationError as err:
+            report["imagination"] = {"error": str(err)}
+            return None
+        report["imagination"] = {k: v for k, v in res.items() if k != "T_map_obj"}
+        return {"object": task["object"], "target": task["target"], "T_map_obj": res["T_map_obj"]}
+
+
+_TEMPLATE_CATEGORIES = ("cup", "mug", "bottle", "plate", "bowl", "basket", "pot", "cube", "sponge", "toy")
+
+
+def _half(intr):
+    from tamma_lerobot.perception.pointcloud import PinholeIntrinsics
+
+    # pixel u' of depth[::2, ::2] is pixel 2u' of the full image
+    return PinholeIntrinsics(fx=intr.fx / 2, fy=intr.fy / 2, cx=intr.cx / 2, cy=intr.cy / 2,
+                             width=(intr.width + 1) // 2, height=(intr.height + 1) // 2)
+

@@ -164,19 +164,27 @@ def main():
     a = ap.parse_args()
     base = Path(a.out)
     results_file = base / "results.jsonl"
+    bar = stage_bar(len(a.tasks) * len(a.stages), "bench_arx5_desk")
     for task in a.tasks:
         variant = task + ("_d435" if a.d435_demos else "")
         out = base / variant
         out.mkdir(parents=True, exist_ok=True)
         if "record" in a.stages:
+            bar.set_postfix_str(f"{variant}: record")
             record(task, out, a)
+            bar.update(1)
         if "pointclouds" in a.stages:
+            bar.set_postfix_str(f"{variant}: pointclouds")
             pointclouds(task, out, a)
+            bar.update(1)
         if "train" in a.stages:
+            bar.set_postfix_str(f"{variant}: train")
             row = {"task": task, "d435_demos": a.d435_demos, "steps": a.steps, "batch_size": a.batch_size, **demo_info(out), **train(task, out, a),
                    "machine": f"{os.cpu_count()} CPU cores, no GPU"}
             (out / "train_row.json").write_text(json.dumps(row))
+            bar.update(1)
         if "eval" in a.stages:
+            bar.set_postfix_str(f"{variant}: eval")
             row = json.loads((out / "train_row.json").read_text())
             rows = [json.loads(x) for x in results_file.read_text().splitlines() if x.strip()] \
                 if results_file.exists() else []
@@ -196,6 +204,26 @@ def main():
             rows.append(row)
             latest = {(r["task"], r.get("d435_demos", False)): r for r in rows}
             write_doc([latest[k] for t in DEMOS for k in ((t, False), (t, True)) if k in latest])
+            write_plots([latest[k] for t in DEMOS for k in ((t, False), (t, True)) if k in latest], base)
+            bar.update(1)
+    bar.close()
+
+
+def stage_bar(total: int, desc: str):
+    """A progress bar over the stages with an ETA (off when not a terminal or under Slurm)."""
+    from plots import load_light
+
+    return load_light("tamma_lerobot/progress.py").progress_bar(total=total, desc=desc, unit="stage")
+
+
+def write_plots(rows: list[dict], base: Path) -> None:
+    """PNG plots beside the table: docs/img/bench_arx5_desk_*.png (benchmarks/plots.py)."""
+    try:
+        from plots import arx5_desk_plots
+
+        arx5_desk_plots(rows, base)
+    except Exception as err:  # noqa: BLE001 - a plot must never lose a benchmark run
+        print(f"bench_arx5_desk: plots not written ({type(err).__name__}: {err})", file=sys.stderr)
 
 
 if __name__ == "__main__":

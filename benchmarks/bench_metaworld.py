@@ -16,6 +16,7 @@ import json
 import os
 import platform
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -68,10 +69,15 @@ def record(task: str, demos: int, out: Path) -> tuple[Path, Path]:
         sh([str(BIN / "tamma-record-metaworld"), "--task", task, "--episodes", str(demos), "--root", str(root),
             "--overwrite"], out / "record.log")
     if not (pc_root / "meta" / "info.json").exists():
-        sh([str(BIN / "lerobot-edit-dataset"), f"--repo_id=local/metaworld_{task}", f"--root={root}",
-            f"--new_repo_id=local/metaworld_{task}_pc", f"--new_root={pc_root}",
-            "--operation.type=remove_feature", '--operation.feature_names=["observation.images.corner2"]'],
-           out / "edit.log")
+        edit = [str(BIN / "lerobot-edit-dataset"), f"--repo_id=local/metaworld_{task}", f"--root={root}",
+                f"--new_repo_id=local/metaworld_{task}_pc", f"--new_root={pc_root}",
+                "--operation.type=remove_feature", '--operation.feature_names=["observation.images.corner2"]']
+        sh(edit, out / "edit.log")
+        if (root / "meta" / "pointcloud.json").is_file():  # the cloud camera, for the card and tamma-viz-episode
+            shutil.copy(root / "meta" / "pointcloud.json", pc_root / "meta" / "pointcloud.json")
+        sh([str(BIN / "tamma-dataset-card"), str(pc_root), "--generator", "lerobot-edit-dataset",
+            "--command", shlex.join(["lerobot-edit-dataset", *edit[1:]]), "--license", "apache-2.0",
+            "--description", f"{root} without its video (tamma-record-metaworld demos)"], out / "card.log")
     return root, pc_root
 
 
@@ -174,17 +180,43 @@ def main():
     results_file.parent.mkdir(parents=True, exist_ok=True)
     if a.doc_only:
         write_doc([json.loads(x) for x in results_file.read_text().splitlines() if x.strip()])
+        write_plots([json.loads(x) for x in results_file.read_text().splitlines() if x.strip()], out)
         return
+    bar = stage_bar(len(a.tasks) * (1 + len(a.policies)), "bench_metaworld")
     for task in a.tasks:
         task_dir = out / task
         task_dir.mkdir(exist_ok=True)
+        bar.set_postfix_str(f"{task}: record")
         root, pc_root = record(task, a.demos, task_dir)
+        bar.update(1)
         for policy in a.policies:
+            bar.set_postfix_str(f"{task}: train + eval {policy}")
             for r in train_eval(policy, task, root, pc_root, task_dir, a):
                 print(json.dumps(r), flush=True)
                 with open(results_file, "a") as f:
                     f.write(json.dumps(r) + "\n")
+            bar.update(1)
             write_doc([json.loads(x) for x in results_file.read_text().splitlines() if x.strip()])
+            write_plots([json.loads(x) for x in results_file.read_text().splitlines() if x.strip()], out)
+    bar.close()
+
+
+def stage_bar(total: int, desc: str):
+    """A progress bar over the stages with an ETA (off when not a terminal or under Slurm)."""
+    from plots import load_light
+
+    return load_light("tamma_lerobot/progress.py").progress_bar(total=total, desc=desc, unit="stage")
+
+
+def write_plots(results: list[dict], out: Path) -> None:
+    """PNG plots beside the table: docs/img/bench_metaworld_*.png (benchmarks/plots.py)."""
+    try:
+        from plots import metaworld_plots
+
+        dirs = list(dict.fromkeys([out, REPO / "runs" / "bench_metaworld", REPO / "runs" / "bench_metaworld_matched"]))
+        metaworld_plots(results, dirs)
+    except Exception as err:  # noqa: BLE001 - a plot must never lose a benchmark run
+        print(f"bench_metaworld: plots not written ({type(err).__name__}: {err})", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tamma_lerobot.datasets.card import current_command
 from tamma_lerobot.datasets.record_hooks import read_camera_info
 from tamma_lerobot.processors.pointcloud_steps import OBS_POINTCLOUD, DepthToCloudStep
 
@@ -63,9 +64,9 @@ def build_step(root: Path, camera: str, n_points: int, crop_min, crop_max, camer
                                              crop_max=list(crop_max), n_points=n_points)
 
 
-def compute_clouds(dataset, step: DepthToCloudStep, progress: bool = True) -> np.ndarray:
+def compute_clouds(dataset, step: DepthToCloudStep, progress: bool | None = None) -> np.ndarray:
     """One cloud per frame, in dataset order: (T, N, 3) float32."""
-    from tqdm import tqdm
+    from tamma_lerobot.progress import progress_bar
 
     key = step.depth_key
     if key not in dataset.meta.features:
@@ -74,7 +75,7 @@ def compute_clouds(dataset, step: DepthToCloudStep, progress: bool = True) -> np
             f"depth camera (use_depth: true) or pass --camera"
         )
     clouds = np.empty((len(dataset), step.n_points, 3), dtype=np.float32)
-    for i in tqdm(range(len(dataset)), desc="depth -> point clouds", disable=not progress, file=sys.stdout):
+    for i in progress_bar(range(len(dataset)), desc="depth -> point clouds", unit="frame", enabled=progress):
         clouds[i] = step.frame_to_cloud(dataset[i][key])
     return clouds
 
@@ -82,7 +83,7 @@ def compute_clouds(dataset, step: DepthToCloudStep, progress: bool = True) -> np
 def add_pointclouds(root: Path, new_root: Path, *, repo_id: str | None = None, new_repo_id: str | None = None,
                     camera: str = "d435", n_points: int = 1024, crop_min=None, crop_max=None,
                     drop_depth: bool = True, drop_rgb: bool = True, camera_info: dict | None = None,
-                    progress: bool = True) -> Path:
+                    progress: bool | None = None, command: str | None = None) -> Path:
     from lerobot.datasets.dataset_tools import modify_features
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -123,6 +124,18 @@ def add_pointclouds(root: Path, new_root: Path, *, repo_id: str | None = None, n
     for extra in ("meta/cameras.json", "meta/tamma_episodes.jsonl"):
         if (root / extra).is_file():
             (new_root / extra).write_bytes((root / extra).read_bytes())
+    from tamma_lerobot.datasets.card import load_provenance, write_dataset_card
+
+    source = load_provenance(root)
+    write_dataset_card(
+        new_root, repo_id=new_repo_id, generator="tamma-add-pointclouds", command=command,
+        parameters={"source": str(root), "camera": camera, "n_points": step.n_points, "crop_min": list(step.crop_min),
+                    "crop_max": list(step.crop_max), "dropped": remove},
+        license=source.get("license"),
+        description=f"`{OBS_POINTCLOUD}` computed from the depth of camera `{camera}` of `{root}`"
+                    + (f" (recorded with `{source['generator']}`: " + "; ".join(f"`{c}`" for c in source.get("commands", []))
+                       + ")" if source.get("generator") else "") + ".",
+    )
     return new_root
 
 
@@ -145,7 +158,8 @@ def main(argv=None) -> int:
     try:
         out = add_pointclouds(Path(a.root), Path(a.new_root), repo_id=a.repo_id, new_repo_id=a.new_repo_id,
                               camera=a.camera, n_points=a.n_points, crop_min=a.crop_min, crop_max=a.crop_max,
-                              drop_depth=not a.keep_depth, drop_rgb=not a.keep_rgb, camera_info=cam_info)
+                              drop_depth=not a.keep_depth, drop_rgb=not a.keep_rgb, camera_info=cam_info,
+                              command=current_command("tamma-add-pointclouds", argv))
     except (AddPointCloudsError, FileNotFoundError) as err:
         print(f"tamma-add-pointclouds: {err}", file=sys.stderr)
         return 2

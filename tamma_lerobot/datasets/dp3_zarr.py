@@ -392,8 +392,12 @@ def _block_frames(layout: Dp3ZarrLayout) -> int:
 
 def _import(zarr_path, repo_id: str, root, *, fps: int = DEFAULT_FPS, task: str = DEFAULT_TASK,
             camera_name: str = DEFAULT_CAMERA, robot_type: str | None = None, use_videos: bool = False,
-            overwrite: bool = False) -> dict:
+            overwrite: bool = False, license: str | None = None, command: str | None = None,
+            progress: bool | None = None) -> dict:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from tamma_lerobot.datasets.card import write_dataset_card
+    from tamma_lerobot.progress import progress_bar
 
     if not task:
         raise Dp3ZarrError("--task is empty: give the task text LeRobot stores with every episode")
@@ -409,6 +413,7 @@ def _import(zarr_path, repo_id: str, root, *, fps: int = DEFAULT_FPS, task: str 
                                use_videos=use_videos, image_writer_threads=4 if has_images else 0)
     ends = layout.episode_ends
     block = _block_frames(layout)
+    bar = progress_bar(total=layout.n_frames, desc=f"{PROG} import", unit="frame", enabled=progress)
     try:
         ep = 0
         for b0 in range(0, layout.n_frames, block):
@@ -424,12 +429,15 @@ def _import(zarr_path, repo_id: str, root, *, fps: int = DEFAULT_FPS, task: str 
                 if b0 + i + 1 == ends[ep]:
                     ds.save_episode()
                     ep += 1
+            bar.update(b1 - b0)
     except BaseException:
+        bar.close()
         try:
             ds.finalize()
         finally:
             shutil.rmtree(root, ignore_errors=True)
         raise
+    bar.close()
     ds.finalize()
     mapping = {c.zarr_key: c.lerobot_key for c in cols}
     sidecar = {
@@ -441,6 +449,13 @@ def _import(zarr_path, repo_id: str, root, *, fps: int = DEFAULT_FPS, task: str 
         "task": task,
     }
     (root / "meta" / SIDECAR_NAME).write_text(json.dumps(sidecar, indent=2))
+    write_dataset_card(
+        root, repo_id=repo_id, generator=f"{PROG} import", command=command, license=license or "unknown",
+        parameters={"zarr": str(Path(zarr_path).resolve()), "fps": fps, "task": task, "camera": camera_name,
+                    "robot_type": robot_type, "use_videos": use_videos},
+        description=f"Imported from a DP3 reference zarr store ({layout.n_episodes} episodes); fps and task "
+                    f"text were given at import (the store has neither).",
+    )
     return {
         "root": str(root), "repo_id": repo_id, "episodes": layout.n_episodes, "frames": layout.n_frames,
         "keys": {c.zarr_key: (c.lerobot_key, c.feature["dtype"], tuple(c.feature["shape"])) for c in cols},
@@ -450,12 +465,14 @@ def _import(zarr_path, repo_id: str, root, *, fps: int = DEFAULT_FPS, task: str 
 
 def import_dp3_zarr(zarr_path: str | Path, repo_id: str, root: str | Path, *, fps: int = DEFAULT_FPS,
                     task: str = DEFAULT_TASK, camera_name: str = DEFAULT_CAMERA, robot_type: str | None = None,
-                    use_videos: bool = False, overwrite: bool = False) -> Path:
+                    use_videos: bool = False, overwrite: bool = False, license: str | None = None,
+                    progress: bool | None = None) -> Path:
     """Convert a DP3 zarr store into a LeRobotDataset v3 at ``root`` (local only); returns ``root``.
 
     ``use_videos=True`` encodes ``data/img`` as video (lossy); the default stores PNG images."""
     return Path(_import(zarr_path, repo_id, root, fps=fps, task=task, camera_name=camera_name,
-                        robot_type=robot_type, use_videos=use_videos, overwrite=overwrite)["root"])
+                        robot_type=robot_type, use_videos=use_videos, overwrite=overwrite, license=license,
+                        progress=progress)["root"])
 
 
 # --------------------------------------------------------------------------------------------
@@ -675,7 +692,7 @@ def _video_frames(meta, root: Path, key: str, episodes: np.ndarray, timestamps: 
 
 
 def _export(dataset_root, zarr_path, *, repo_id: str | None = None, overwrite: bool = False,
-            camera: str | None = None) -> dict:
+            camera: str | None = None, progress: bool | None = None) -> dict:
     import pyarrow.parquet as pq
     import zarr
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
@@ -715,6 +732,9 @@ def _export(dataset_root, zarr_path, *, repo_id: str | None = None, overwrite: b
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     out.parent.mkdir(parents=True, exist_ok=True)
+    from tamma_lerobot.progress import progress_bar
+
+    bar = progress_bar(total=n_frames, desc=f"{PROG} export", unit="frame", enabled=progress)
     try:
         group = zarr.open_group(str(tmp), mode="w", zarr_format=2)
         group.require_group("data")
@@ -763,6 +783,7 @@ def _export(dataset_root, zarr_path, *, repo_id: str | None = None, overwrite: b
                     )
                 writer.append(zkey, values, key)
             pos += len(index)
+            bar.update(len(index))
         writer.close()
         group["meta"].create_array("episode_ends", data=ends.astype(np.int64), chunks=(len(ends),),
                                    compressors=_compressor())
@@ -776,6 +797,8 @@ def _export(dataset_root, zarr_path, *, repo_id: str | None = None, overwrite: b
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        bar.close()
     if out.exists():
         shutil.rmtree(out)
     os.replace(tmp, out)
@@ -814,6 +837,8 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("--robot-type", default=None)
     imp.add_argument("--use-videos", action="store_true", help="store data/img as video (smaller, lossy)")
     imp.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --root")
+    imp.add_argument("--license", default=None,
+                     help="hub licence id of the source data for the dataset card (default: unknown)")
     exp = sub.add_parser("export", help="LeRobotDataset v3 -> DP3 zarr store (zarr format 2)")
     exp.add_argument("dataset_root", help="root folder of the LeRobotDataset (holds meta/info.json)")
     exp.add_argument("zarr", help="output .zarr directory")
@@ -829,12 +854,19 @@ def _print_keys(keys: dict, arrow: str) -> None:
         print(f"  {left} {arrow} {right}  {dtype} {list(shape)}")
 
 
+def _command(argv: list[str] | None) -> str:
+    from tamma_lerobot.datasets.card import current_command
+
+    return current_command(PROG, argv)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "import":
             s = _import(args.zarr, args.repo_id, args.root, fps=args.fps, task=args.task, camera_name=args.camera,
-                        robot_type=args.robot_type, use_videos=args.use_videos, overwrite=args.overwrite)
+                        robot_type=args.robot_type, use_videos=args.use_videos, overwrite=args.overwrite,
+                        license=args.license, command=_command(argv))
             print(f"imported {s['episodes']} episodes ({s['frames']} frames) from {args.zarr} "
                   f"(zarr format {s['zarr_format']}) into {s['root']} as {s['repo_id']}:")
             _print_keys(s["keys"], "->")

@@ -14,6 +14,10 @@ episode, when devices of ours are connected (see ``tamma_lerobot.rig``):
   (``tamma_scanner``) marked as a view: episode and frame index, subscene, view number.
 - ``lerobot-record --resume=true`` on such a dataset continues with the scene after the last saved
   one, so an interrupted recording resumes without repeating scenes.
+- ``README.md``, the dataset card (``tamma_lerobot.datasets.card``), is written after each saved
+  episode and refreshed by ``finalize()`` (counts, tasks, cameras, the ``lerobot-record`` command
+  line); ``push_to_hub`` uploads it (``--dataset.push_to_hub=true`` included).
+  ``TAMMA_DATASET_CARD=0`` leaves the card out.
 
 The dataset itself is LeRobot's, untouched: both files are sidecars that LeRobot ignores. Set
 ``TAMMA_RECORD_HOOKS=0`` to disable.
@@ -25,9 +29,11 @@ import functools
 import json
 import logging
 import os
+import sys
 from pathlib import Path
 
 from tamma_lerobot import rig as rigs
+from tamma_lerobot.datasets import card
 
 logger = logging.getLogger(__name__)
 
@@ -83,6 +89,25 @@ def next_sim_seeds(root: Path) -> dict[str, int]:
     return seeds
 
 
+def _ours(dataset) -> bool:
+    """A recording with our devices: a camera of ours published its info, a simulated rig runs, or the
+    robot is one of ours (``TAMMA_DATASET_CARD=0``: no card)."""
+    if os.environ.get("TAMMA_DATASET_CARD", "1") == "0":
+        return False
+    robot_type = getattr(dataset.meta, "robot_type", None) or ""
+    return (robot_type.startswith("tamma_") or any(True for _ in rigs.items("camera/"))
+            or rigs.get_any("sim") is not None)
+
+
+def _write_card(dataset, meta=None) -> None:
+    prov = card.load_provenance(dataset.root)
+    command = card.current_command()
+    generator = prov.get("generator") or (
+        "lerobot-record" if Path(sys.argv[0]).name == "lerobot-record" else Path(sys.argv[0]).name or "python")
+    card.write_dataset_card(dataset.root, meta=meta, repo_id=dataset.repo_id, generator=generator,
+                            command=command)
+
+
 def install() -> bool:
     if os.environ.get("TAMMA_RECORD_HOOKS", "1") == "0":
         return False
@@ -122,8 +147,22 @@ def install() -> bool:
             rigs.episode_boundary("saved")  # a sim backend logs the finished scene, then moves on
             if rigs.get_any("sim") is not None:
                 _log_sim_episodes(self.root, episode_index)
+            if _ours(self):
+                _write_card(self, meta=self.meta)
         except Exception:  # noqa: BLE001 - the episode itself is saved; never lose it over a sidecar
             logger.exception("tamma record hooks failed after saving episode %s", episode_index)
+        return out
+
+    original_finalize = LeRobotDataset.finalize
+
+    @functools.wraps(original_finalize)
+    def finalize(self, *args, **kwargs):
+        out = original_finalize(self, *args, **kwargs)
+        try:
+            if card.has_card(self.root) and (Path(self.root) / "meta" / "info.json").is_file():
+                card.write_dataset_card(self.root, repo_id=self.repo_id)  # from disk: per-task episode counts
+        except Exception:  # noqa: BLE001 - the dataset is finalized; the card is a sidecar
+            logger.exception("could not refresh the dataset card of %s", self.root)
         return out
 
     @functools.wraps(original_clear)
@@ -149,4 +188,6 @@ def install() -> bool:
     LeRobotDataset.add_frame = add_frame
     LeRobotDataset.clear_episode_buffer = clear_episode_buffer
     LeRobotDataset.resume = classmethod(resume)
+    LeRobotDataset.finalize = finalize
+    card.install_push_hook()
     return True

@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
+from tamma_lerobot.datasets.card import current_command, write_dataset_card
 from tamma_lerobot.envs.metaworld_pc import (
     ACTION_DIM,
     AGENT_POS_DIM,
@@ -40,6 +40,7 @@ from tamma_lerobot.envs.metaworld_pc import (
     check_task,
     expert_policy,
 )
+from tamma_lerobot.progress import progress_bar
 
 ROBOT_TYPE = "sawyer"
 SIDECAR_NAME = "pointcloud.json"
@@ -161,7 +162,8 @@ def record_metaworld(
     episode_length: int = 200,
     camera_name: str = "corner2",
     render_size: int = 256,
-    progress: bool = True,
+    progress: bool | None = None,
+    command: str | None = None,
 ) -> dict:
     """Record ``n_episodes`` successful expert demos of ``task`` into ``root``; returns a summary."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -190,7 +192,7 @@ def record_metaworld(
         "post_success_steps": post_success_steps, "seconds": 0.0,
     }
     t0 = time.perf_counter()
-    bar = tqdm(total=n_episodes, desc=f"recording {task}", unit="ep", disable=not progress)
+    bar = progress_bar(total=n_episodes, desc=f"recording {task}", unit="ep", enabled=progress)
     try:
         for attempt in range(max_attempts):
             if summary["episodes_kept"] >= n_episodes:
@@ -216,6 +218,14 @@ def record_metaworld(
         summary["seconds"] = time.perf_counter() - t0
         write_sidecar(root, env, summary)
         env.close()
+        write_dataset_card(
+            root, repo_id=repo_id, generator="tamma-record-metaworld", command=command, license="apache-2.0",
+            parameters={"task": task, "episodes": summary["episodes_kept"], "seed": seed, "points": n_points,
+                        "fps": fps, "video": video, "post_success_steps": post_success_steps,
+                        "episode_length": episode_length, "camera": camera_name, "render_size": render_size},
+            description=f"Scripted MetaWorld expert demos of `{task}`; only successful episodes kept "
+                        f"(seeds {summary['seeds_kept']}), each ending {post_success_steps} steps after success.",
+        )
     _report(summary, n_episodes)
     return summary
 
@@ -255,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = record_metaworld(
             args.task, n_episodes=args.episodes, root=args.root, repo_id=args.repo_id, seed=args.seed,
             n_points=args.points, max_attempts=args.max_attempts, fps=args.fps,
-            video=not args.no_video, overwrite=args.overwrite,
+            video=not args.no_video, overwrite=args.overwrite, command=current_command("tamma-record-metaworld", argv),
         )
     except (RecordError, ValueError) as err:
         print(f"tamma-record-metaworld: error: {err}", file=sys.stderr)

@@ -79,7 +79,7 @@ class Perception:
             self.report["semantics_cached"] = True
         else:
             seg = self._segmenter()
-            self.semantics = build_semantics(self.views, seg)
+            self.semantics = build_semantics(self.views, seg, keep_segmentations=False)
             sem_path.write_bytes(pickle.dumps(self.semantics))
             self.report["semantics_cached"] = False
         self.names = {i.id: _obj_name(i) for i in self.semantics.instances}

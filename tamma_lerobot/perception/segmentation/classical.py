@@ -1,0 +1,581 @@
+"""Classical segmenter (the default): support planes from depth and pose, 3-D clusters on them, colour
+names from HSV, category from shape. No weights, no network, a few tens of ms per 320x240 view.
+
+Per view:
+
+1. Lift the depth image to map-frame points with the view's pose (``depth_to_points``).
+2. **Support planes**: pixels whose surface normal (from the point image's gradients) points up are
+   binned by height; each strong peak above ``min_support_z`` (the floor is not a support) is a
+   gravity-aligned plane hypothesis, refined by a least-squares fit ``z = a x + b y + c`` of its
+   inliers (a RANSAC without the random part, since the map's z is known to be up). The inliers are
+   split into connected regions in map xy (tables 1 m apart are separate supports) and each region's
+   convex hull is that support's footprint.
+3. **Objects**: points more than ``min_height_m`` above a plane, at most ``max_height_m``, whose xy
+   lies inside that plane's footprint and that are not themselves plane inliers. They are voxelised
+   and clustered by 3-D proximity (connected components of the radius graph: DBSCAN with
+   ``min_points = 1``, ``eps`` adapted to the pixel spacing at that depth); gaps of 2 cm split
+   objects.
+4. Per cluster: the mask, its **colour** (:func:`colour_scores`: chromatic pixels vote their hue
+   class; achromatic ones are white, grey or black by their bright percentile, since shading darkens
+   a white mug's far side to mid-grey) and a **category** guess from the shape of its points
+   (:func:`shape_features`, :func:`category_scores`: footprint length and width, height, fill of the
+   bounding rectangle, hollowness, a handle). One view sees an object partly, so fusion
+   re-classifies on the points fused over all views (``shape_category = True``).
+
+Approximations: objects that touch (gap < ~1.5 cm) come out as one cluster; the category prototypes
+are typical sizes of household objects (those of the simulated room's catalogue), not learned; a
+transparent or black object without depth returns is missed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import cv2
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from tamma_lerobot.perception.segmentation.base import (
+    CATEGORIES,
+    PALETTE,
+    InstanceMask,
+    Segmenter,
+    SupportPlane,
+    ViewSegmentation,
+    argmax_key,
+    normalise_scores,
+)
+
+# ---- colour --------------------------------------------------------------------------------------
+
+#: Hue classes (degrees, [lo, hi)) of saturated pixels; red wraps around 0.
+_HUE_CLASSES = (
+    ("red", 345.0, 360.0),
+    ("red", 0.0, 12.0),
+    ("orange", 12.0, 42.0),
+    ("yellow", 42.0, 70.0),
+    ("green", 70.0, 170.0),
+    ("blue", 170.0, 255.0),
+    ("purple", 255.0, 290.0),
+    ("pink", 290.0, 345.0),
+)
+CHROMA_MIN_S = 0.25  # saturation below which a pixel counts as achromatic
+CHROMA_MIN_V = 0.15  # value below which a pixel counts as black whatever its hue
+WHITE_MIN_V = 0.55  # 90th percentile of an achromatic object's value: white above, grey below (a white mug
+#                    seen mostly from its shaded side is ~0.64, the grey pot ~0.40)
+BLACK_MAX_V = 0.18  # ... black below
+CHROMATIC_WINS = 0.3  # a mask with at least this fraction of coloured pixels takes a chromatic name
+
+
+def pixel_colour_classes(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel of ``rgb`` (N, 3) uint8: a palette index for chromatic pixels (-1 for achromatic) and
+    the HSV value in [0, 1]."""
+    px = np.asarray(rgb, np.uint8).reshape(-1, 1, 3)
+    hsv = cv2.cvtColor(px, cv2.COLOR_RGB2HSV_FULL).reshape(-1, 3).astype(np.float32)
+    h = hsv[:, 0] * (360.0 / 256.0)
+    s = hsv[:, 1] / 255.0
+    v = hsv[:, 2] / 255.0
+    cls = np.full(len(h), -1, np.int64)
+    chrom = (s >= CHROMA_MIN_S) & (v >= CHROMA_MIN_V)
+    idx = {c: i for i, c in enumerate(PALETTE)}
+    for name, lo, hi in _HUE_CLASSES:
+        cls[chrom & (h >= lo) & (h < hi)] = idx[name]
+    # brown: dark, moderately saturated orange/red-orange; pink: pale red
+    brown = chrom & (h >= 8.0) & (h < 45.0) & ((s < 0.75) | (v < 0.45)) & (v < 0.8)
+    cls[brown] = idx["brown"]
+    pink = chrom & ((h >= 345.0) | (h < 12.0)) & (s < 0.55) & (v > 0.6)
+    cls[pink] = idx["pink"]
+    return cls, v
+
+
+def colour_scores(rgb: np.ndarray) -> dict[str, float]:
+    """Fractions over :data:`PALETTE` of the pixels ``rgb`` (N, 3) uint8 of one object. Chromatic
+    pixels vote their hue class; the achromatic ones all go to white, grey or black by the 90th
+    percentile of their value (a shaded white surface is mid-grey, its lit side is not)."""
+    cls, v = pixel_colour_classes(rgb)
+    n = max(1, len(cls))
+    counts = np.bincount(cls[cls >= 0], minlength=len(PALETTE)).astype(float)
+    ach = cls < 0
+    if ach.any():
+        v90 = float(np.percentile(v[ach], 90))
+        name = "white" if v90 >= WHITE_MIN_V else ("black" if v90 < BLACK_MAX_V else "grey")
+        counts[PALETTE.index(name)] += float(ach.sum())
+    return {c: float(x) / n for c, x in zip(PALETTE, counts, strict=True)}
+
+
+def colour_name(scores: dict[str, float]) -> str:
+    """The object's colour: its main chromatic colour when at least :data:`CHROMATIC_WINS` of it is
+    coloured (a red toy car with a white cabin and black wheels is red), else its achromatic name."""
+    chrom = {c: scores.get(c, 0.0) for c in PALETTE if c not in ("white", "grey", "black")}
+    if sum(chrom.values()) >= CHROMATIC_WINS:
+        return argmax_key(chrom)
+    return argmax_key({c: scores.get(c, 0.0) for c in ("white", "grey", "black")})
+
+
+# ---- shape ---------------------------------------------------------------------------------------
+
+#: Category prototypes: footprint length, width, height (m), fill of the bounding rectangle by the
+#: footprint (circle ~0.79, rectangle 1.0), hollow (1: open container), handle (1: a side handle).
+#: Typical household sizes (those of the simulated room's catalogue); ``toy`` has two kinds.
+PROTOTYPES: tuple[tuple[str, str | None, tuple[float, float, float], float, float, float], ...] = (
+    ("cup", None, (0.072, 0.072, 0.090), 0.79, 1.0, 0.0),
+    ("mug", None, (0.106, 0.080, 0.095), 0.70, 1.0, 1.0),
+    ("bottle", None, (0.066, 0.066, 0.210), 0.79, 0.0, 0.0),
+    ("plate", None, (0.220, 0.220, 0.022), 0.79, 1.0, 0.0),
+    ("bowl", None, (0.150, 0.150, 0.060), 0.79, 1.0, 0.0),
+    ("basket", None, (0.300, 0.220, 0.120), 1.00, 1.0, 0.0),
+    ("pot", None, (0.270, 0.200, 0.110), 0.70, 1.0, 1.0),
+    ("cube", None, (0.050, 0.050, 0.050), 1.00, 0.0, 0.0),
+    ("sponge", None, (0.090, 0.060, 0.030), 1.00, 0.0, 0.0),
+    ("toy", "duck", (0.099, 0.068, 0.101), 0.80, 0.0, 0.0),
+    ("toy", "car", (0.100, 0.066, 0.053), 0.95, 0.0, 0.0),
+)
+SIZE_SIGMA = 0.22  # log-size tolerance of a prototype (~ +-25 %)
+
+
+def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[str, float]:
+    """Shape of an object from its map-frame points (M, 3) (z up): footprint ``length`` >= ``width``
+    and ``yaw`` (minimum-area rectangle of the xy points), ``height`` above ``support_z`` (the lowest
+    point when None), ``fill`` (convex footprint area / rectangle area), ``hollow`` (how much lower the
+    middle of the footprint is than its rim, or empty: an open container), ``handle`` (a bump sticking
+    out of an otherwise round body) and the rectangle's centre ``cx``, ``cy``."""
+    p = np.asarray(points, np.float64)
+    if len(p) < 5:
+        return {
+            "length": 0.0,
+            "width": 0.0,
+            "height": 0.0,
+            "fill": 1.0,
+            "hollow": 0.0,
+            "handle": 0.0,
+            "cx": float(p[:, 0].mean()) if len(p) else 0.0,
+            "cy": float(p[:, 1].mean()) if len(p) else 0.0,
+            "yaw": 0.0,
+            "n": float(len(p)),
+        }
+    z0 = float(np.percentile(p[:, 2], 0.5)) if support_z is None else float(support_z)
+    hz = p[:, 2] - z0
+    height = float(np.percentile(hz, 99.5))
+    xy = p[:, :2].astype(np.float32)
+    (cx, cy), (sw, sh), ang = cv2.minAreaRect(xy)
+    length, width = (max(sw, sh), min(sw, sh))
+    yaw = math.radians(ang if sw >= sh else ang + 90.0)
+    hull = cv2.convexHull(xy)
+    fill = float(cv2.contourArea(hull)) / max(1e-9, length * width)
+    # hollowness: a top-down height map; the middle of an open container is low (its inner bottom) or
+    # unseen (its walls hide it), the middle of a solid thing carries its top
+    cell = max(0.004, min(length, width) / 12.0)
+    ij = np.floor((p[:, :2] - [cx, cy]) / cell).astype(np.int64) + 4096
+    key = ij[:, 0] * 8192 + ij[:, 1]
+    order = np.argsort(key, kind="stable")
+    uk, start = np.unique(key[order], return_index=True)
+    top = np.maximum.reduceat(hz[order], start)
+    cells = np.stack([uk // 8192, uk % 8192], 1).astype(float) - 4096
+    cxy = (cells + 0.5) * cell  # cell centres relative to the rectangle's centre
+    c, s = math.cos(yaw), math.sin(yaw)
+    u = np.abs(cxy[:, 0] * c + cxy[:, 1] * s) / max(1e-6, length / 2)
+    v = np.abs(-cxy[:, 0] * s + cxy[:, 1] * c) / max(1e-6, width / 2)
+    inner = (u < 0.5) & (v < 0.5)  # the middle quarter of the rectangle
+    n_inner_expected = max(1.0, (0.5 * length / cell) * (0.5 * width / cell))
+    if height < 0.012:
+        hollow = 0.0
+    else:
+        low = float((top[inner] < 0.6 * height).sum())
+        empty = max(0.0, n_inner_expected - float(inner.sum()))
+        hollow = float(np.clip((low + empty) / n_inner_expected, 0.0, 1.0))
+    # handle: points far outside a circle fitted (robustly) to the body, at mid height
+    band = (hz > 0.15 * height) & (hz < 0.85 * height)
+    q = p[band, :2] if band.sum() >= 10 else p[:, :2]
+    handle = 0.0
+    circ = _fit_circle(q)
+    if circ is not None:
+        (ox, oy), r_fit = circ
+        dist = np.hypot(q[:, 0] - ox, q[:, 1] - oy)
+        handle = float(np.clip((dist > r_fit + 0.01).mean() / 0.04, 0.0, 1.0))
+    return {
+        "length": float(length),
+        "width": float(width),
+        "height": height,
+        "fill": fill,
+        "hollow": hollow,
+        "handle": handle,
+        "cx": float(cx),
+        "cy": float(cy),
+        "yaw": float(yaw),
+        "n": float(len(p)),
+    }
+
+
+def _fit_circle(xy: np.ndarray, iters: int = 3) -> tuple[tuple[float, float], float] | None:
+    """Least-squares circle (centre, radius) through 2-D points, refitted on the points within
+    ``max(4 mm, 2 x median residual)`` of the previous fit (a mug's handle is left out)."""
+    q = np.asarray(xy, np.float64)
+    for _ in range(iters + 1):
+        if len(q) < 6:
+            return None
+        A = np.c_[2 * q[:, 0], 2 * q[:, 1], np.ones(len(q))]
+        sol, *_ = np.linalg.lstsq(A, (q**2).sum(1), rcond=None)
+        c = sol[:2]
+        r2 = sol[2] + c @ c
+        if not r2 > 0:
+            return None
+        r = math.sqrt(r2)
+        res = np.abs(np.hypot(q[:, 0] - c[0], q[:, 1] - c[1]) - r)
+        keep = res < max(0.004, 2.0 * float(np.median(res)))
+        if keep.all():
+            break
+        q = q[keep]
+    return (float(c[0]), float(c[1])), float(r)
+
+
+def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | None]:
+    """Scores over :data:`CATEGORIES` from :func:`shape_features` (prototype likelihoods: log-size
+    distance, fill, hollowness, handle), and the best kind of the best category (``duck``/``car``)."""
+    L, W, H = (max(1e-3, feat[k]) for k in ("length", "width", "height"))
+    best_kind: dict[str, tuple[float, str | None]] = {}
+    for cat, kind, (pl, pw, ph), pfill, phollow, phandle in PROTOTYPES:
+        d2 = (
+            (math.log(L / pl)) ** 2 + (math.log(W / pw)) ** 2 + 1.5 * (math.log(H / ph)) ** 2
+        ) / SIZE_SIGMA**2
+        d2 += ((feat["fill"] - pfill) / 0.12) ** 2
+        d2 += ((feat["hollow"] - phollow) / 0.45) ** 2
+        d2 += ((feat["handle"] - phandle) / 0.5) ** 2
+        lik = math.exp(-0.5 * d2)
+        if cat not in best_kind or lik > best_kind[cat][0]:
+            best_kind[cat] = (lik, kind)
+    scores = normalise_scores({c: best_kind[c][0] + 1e-12 for c in best_kind}, CATEGORIES)
+    top = argmax_key(scores)
+    return scores, best_kind[top][1]
+
+
+# ---- support planes and clusters -----------------------------------------------------------------
+
+
+def point_image_normals(
+    P: np.ndarray,
+    valid: np.ndarray,
+    depth: np.ndarray | None = None,
+    max_jump: float = 0.02,
+    jump_per_m: float = 0.02,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (H, W, 3) of a point image (H, W, 3) from central differences, and where they are
+    defined (all four neighbours valid, no step between them longer than ``max_jump`` m plus
+    ``jump_per_m`` per metre of ``depth``: far surfaces seen at a grazing angle have long steps)."""
+    H, W, _ = P.shape
+    n = np.zeros_like(P)
+    ok = np.zeros((H, W), bool)
+    du = P[1:-1, 2:] - P[1:-1, :-2]
+    dv = P[2:, 1:-1] - P[:-2, 1:-1]
+    c = np.cross(du, dv)
+    norm = np.linalg.norm(c, axis=-1)
+    lim = max_jump if depth is None else max_jump + jump_per_m * depth[1:-1, 1:-1]
+    good = (
+        valid[1:-1, 2:]
+        & valid[1:-1, :-2]
+        & valid[2:, 1:-1]
+        & valid[:-2, 1:-1]
+        & (norm > 1e-12)
+        & (np.linalg.norm(du, axis=-1) < lim)
+        & (np.linalg.norm(dv, axis=-1) < lim)
+    )
+    n[1:-1, 1:-1] = c / np.maximum(norm, 1e-12)[..., None]
+    ok[1:-1, 1:-1] = good
+    return n, ok
+
+
+def _polygon_raster(poly_cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    img = np.zeros(shape, np.uint8)
+    cv2.fillConvexPoly(img, poly_cells.astype(np.int32).reshape(-1, 1, 2), 1)
+    return img.astype(bool)
+
+
+def find_support_planes(
+    P: np.ndarray,
+    valid: np.ndarray,
+    normals: np.ndarray,
+    nok: np.ndarray,
+    *,
+    min_support_z: float = 0.2,
+    max_support_z: float = 2.0,
+    bin_m: float = 0.005,
+    inlier_m: float = 0.006,
+    min_pixels: int = 600,
+    max_planes: int = 5,
+    grid_m: float = 0.02,
+    min_area_m2: float = 0.03,
+    margin_m: float = 0.06,
+) -> tuple[list[SupportPlane], list[np.ndarray]]:
+    """Horizontal planes (see the module docstring) and, per plane, its inlier mask (H, W).
+
+    A region smaller than ``min_area_m2`` is an object's top (a cube, a sponge), not a support. Each
+    footprint is the convex hull of the inliers grown by ``margin_m``: an object at the image border
+    stands on table that the view does not show."""
+    up = nok & (normals[..., 2] ** 2 > 0.97**2) & valid
+    z = P[..., 2]
+    zu = z[up]
+    zu = zu[(zu > min_support_z) & (zu < max_support_z)]
+    planes: list[SupportPlane] = []
+    inlier_masks: list[np.ndarray] = []
+    if len(zu) < min_pixels:
+        return planes, inlier_masks
+    nb = int(math.ceil((max_support_z - min_support_z) / bin_m))
+    hist, edges = np.histogram(zu, bins=nb, range=(min_support_z, max_support_z))
+    hist = hist + np.concatenate([hist[1:], [0]])  # a plane straddling two bins
+    used = np.zeros(nb, bool)
+    for _ in range(max_planes):
+        h = np.where(used, 0, hist)
+        k = int(np.argmax(h))
+        if h[k] < min_pixels:
+            break
+        used[max(0, k - 6) : k + 7] = True  # planes closer than ~3 cm are one
+        z_guess = float(edges[k] + bin_m)
+        sel = up & (np.abs(z - z_guess) < 2 * inlier_m)
+        if sel.sum() < min_pixels:
+            continue
+        X = P[sel]
+        a = b = 0.0
+        c = float(np.median(X[:, 2]))
+        for _it in range(2):  # least squares z = a x + b y + c, then on the points close to it
+            A = np.c_[X[:, 0], X[:, 1], np.ones(len(X))]
+            sol, *_ = np.linalg.lstsq(A, X[:, 2], rcond=None)
+            if abs(sol[0]) > 0.05 or abs(sol[1]) > 0.05:  # > ~3 deg: keep it level
+                sol = np.array([0.0, 0.0, float(np.median(X[:, 2]))])
+            a, b, c = (float(x) for x in sol)
+            res = X[:, 2] - (a * X[:, 0] + b * X[:, 1] + c)
+            X = X[np.abs(res) < inlier_m]
+            if len(X) < 10:
+                break
+        dz = z - (a * P[..., 0] + b * P[..., 1] + c)
+        inl = valid & (np.abs(dz) < inlier_m) & (~nok | (normals[..., 2] ** 2 > 0.8**2))
+        if inl.sum() < min_pixels:
+            continue
+        # split into connected regions of map xy (separate tables at the same height)
+        xy = P[inl][:, :2]
+        lo = xy.min(0) - 3 * grid_m
+        ij = np.floor((xy - lo) / grid_m).astype(np.int64)
+        shape = tuple(ij.max(0) + 4)
+        occ = np.zeros(shape, bool)
+        occ[ij[:, 0], ij[:, 1]] = True
+        lab, nlab = ndimage.label(ndimage.binary_dilation(occ, iterations=2))
+        pix_lab = lab[ij[:, 0], ij[:, 1]]
+        inl_idx = np.flatnonzero(inl.ravel())
+        for region in range(1, nlab + 1):
+            m = pix_lab == region
+            if m.sum() < min_pixels // 2:
+                continue
+            cells = ij[m]
+            hull = cv2.convexHull(cells[:, ::-1].astype(np.int32))[:, 0, ::-1]  # (i, j) cells
+            hull_xy = (hull + 0.5) * grid_m + lo
+            if cv2.contourArea(hull_xy.astype(np.float32)) < min_area_m2:
+                continue
+            hull_xy = _grow_polygon(hull_xy, margin_m)
+            mask = np.zeros(valid.shape, bool)
+            mask.ravel()[inl_idx[m]] = True
+            zc = float(np.median(P[mask][:, 2]))
+            planes.append(SupportPlane(zc, (a, b, c), hull_xy, int(m.sum())))
+            inlier_masks.append(mask)
+    return planes, inlier_masks
+
+
+def _grow_polygon(poly: np.ndarray, d: float) -> np.ndarray:
+    """A convex polygon (K, 2) grown outwards by ``d`` (its vertices pushed away from the centroid)."""
+    c = poly.mean(0)
+    v = poly - c
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    return c + v * (1.0 + d / np.maximum(n, 1e-9))
+
+
+def cluster_points(points: np.ndarray, eps: float, voxel: float) -> np.ndarray:
+    """Labels (N,) of 3-D clusters: points voxelised at ``voxel`` m, voxels joined when closer than
+    ``eps`` (connected components of the radius graph)."""
+    if len(points) == 0:
+        return np.zeros(0, np.int64)
+    ijk = np.floor(points / voxel).astype(np.int64) + (1 << 20)  # 21 bits per axis: +-4 km at 4 mm
+    key = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
+    uk, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    centres = (ijk[first] - (1 << 20) + 0.5) * voxel
+    pairs = cKDTree(centres).query_pairs(eps, output_type="ndarray")
+    n = len(centres)
+    g = (
+        coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        if len(pairs)
+        else coo_matrix((n, n))
+    )
+    _, lab = connected_components(g, directed=False)
+    return lab[inv.ravel()]
+
+
+class ClassicalSegmenter(Segmenter):
+    """Support planes + 3-D clusters + HSV colour names + shape categories (module docstring).
+
+    Parameters (metres): ``min_height_m`` above the plane for object points (3 mm: the simulator's
+    depth has no noise; use ~1 cm for a real D435), ``max_height_m`` (taller is not an object),
+    ``min_support_z`` (lower horizontal planes, such as the floor, support nothing), ``eps_m`` /
+    ``eps_px`` (cluster joining distance: at least ``eps_m``, or ``eps_px`` pixel spacings at that
+    depth), ``min_pixels`` (smaller clusters are dropped; scaled to the image area of 320 x 240),
+    ``max_extent_m`` (wider clusters are furniture, not objects)."""
+
+    name = "classical"
+    shape_category = True
+
+    def __init__(
+        self,
+        min_height_m: float = 0.003,
+        max_height_m: float = 0.40,
+        min_support_z: float = 0.2,
+        eps_m: float = 0.011,
+        eps_px: float = 2.5,
+        voxel_m: float = 0.004,
+        min_pixels: int = 40,
+        max_extent_m: float = 0.5,
+        plane_inlier_m: float = 0.006,
+        min_plane_pixels: int = 500,
+    ):
+        self.min_height_m = min_height_m
+        self.max_height_m = max_height_m
+        self.min_support_z = min_support_z
+        self.eps_m = eps_m
+        self.eps_px = eps_px
+        self.voxel_m = voxel_m
+        self.min_pixels = min_pixels
+        self.max_extent_m = max_extent_m
+        self.plane_inlier_m = plane_inlier_m
+        self.min_plane_pixels = min_plane_pixels
+
+    def segment(self, view) -> ViewSegmentation:
+        t0 = time.perf_counter()
+        intr = view.intrinsics
+        H, W = int(intr.height), int(intr.width)
+        scale = (H * W) / (320 * 240)
+        depth = np.nan_to_num(np.asarray(view.depth, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        P, valid = lift_view(view, depth)
+        normals, nok = point_image_normals(P, valid, depth)
+        planes, inliers = find_support_planes(
+            P,
+            valid,
+            normals,
+            nok,
+            min_support_z=self.min_support_z,
+            inlier_m=self.plane_inlier_m,
+            min_pixels=max(100, int(self.min_plane_pixels * scale)),
+        )
+        out = ViewSegmentation([], planes, self.name, True)
+        if not planes:
+            out.time_s = time.perf_counter() - t0
+            return out
+        any_inlier = np.zeros((H, W), bool)
+        for m in inliers:
+            any_inlier |= m
+        # each point's support: the plane below it with the smallest height above, inside its footprint
+        best_h = np.full((H, W), np.inf, np.float32)
+        best_p = np.full((H, W), -1, np.int64)
+        cand = valid & ~any_inlier
+        for k, pl in enumerate(planes):
+            hh = P[..., 2] - pl.height_at(P[..., :2])
+            ok = cand & (hh > self.min_height_m) & (hh < self.max_height_m) & (hh < best_h)
+            if not ok.any():
+                continue
+            pts = P[ok][:, :2].astype(np.float32)
+            inside = (
+                np.array(
+                    [
+                        cv2.pointPolygonTest(
+                            pl.hull_xy.astype(np.float32).reshape(-1, 1, 2), (float(x), float(y)), False
+                        )
+                        >= 0
+                        for x, y in pts
+                    ]
+                )
+                if len(pts) < 64
+                else _inside_convex(pl.hull_xy, pts)
+            )
+            idx = np.flatnonzero(ok.ravel())[inside]
+            best_h.ravel()[idx] = hh.ravel()[idx]
+            best_p.ravel()[idx] = k
+        obj = best_p >= 0
+        if not obj.any():
+            out.time_s = time.perf_counter() - t0
+            return out
+        idx = np.flatnonzero(obj.ravel())
+        pts = P.reshape(-1, 3)[idx]
+        depth_med = float(np.median(depth.ravel()[idx]))
+        eps = max(self.eps_m, self.eps_px * depth_med / float(intr.fx))
+        lab = cluster_points(pts, eps, min(self.voxel_m, eps / 2.5))
+        rgb = np.asarray(view.rgb).reshape(-1, 3)
+        min_px = max(8, int(self.min_pixels * scale))
+        order = np.argsort(lab, kind="stable")
+        uk, start, counts = np.unique(lab[order], return_index=True, return_counts=True)
+        for s0, cnt in zip(start, counts, strict=True):
+            if cnt < min_px:
+                continue
+            sel = order[s0 : s0 + cnt]
+            cp = pts[sel]
+            ext = cp.max(0) - cp.min(0)
+            if max(ext[0], ext[1]) > self.max_extent_m:
+                continue
+            pix = idx[sel]
+            planes_here = best_p.ravel()[pix]
+            pk = int(np.bincount(planes_here).argmax())
+            mask = np.zeros(H * W, bool)
+            mask[pix] = True
+            mask = mask.reshape(H, W)
+            cs = colour_scores(rgb[pix])
+            feat = shape_features(cp, planes[pk].height)
+            cats, kind = category_scores(feat)
+            rows, cols = np.divmod(pix, W)
+            border = bool(rows.min() <= 1 or cols.min() <= 1 or rows.max() >= H - 2 or cols.max() >= W - 2)
+            conf = float(np.clip(cnt / (4.0 * min_px), 0.2, 1.0) * (0.6 if border else 1.0))
+            out.masks.append(
+                InstanceMask(
+                    mask,
+                    colour_name(cs),
+                    cs,
+                    argmax_key(cats),
+                    cats,
+                    conf,
+                    kind,
+                    planes[pk].height,
+                    {"backend": self.name, "border": border, "plane": pk, "shape": feat},
+                )
+            )
+        out.time_s = time.perf_counter() - t0
+        return out
+
+
+def _inside_convex(hull_xy: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Points (N, 2) inside a convex polygon (K, 2) (either orientation), vectorised."""
+    poly = np.asarray(hull_xy, float)
+    if len(poly) < 3:
+        return np.zeros(len(pts), bool)
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    cross = (b[:, 0] - a[:, 0])[None] * (pts[:, 1:2] - a[:, 1][None]) - (b[:, 1] - a[:, 1])[None] * (
+        pts[:, 0:1] - a[:, 0][None]
+    )
+    tol = 1e-9
+    return (cross >= -tol).all(1) | (cross <= tol).all(1)
+
+
+def lift_view(view, depth: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Map-frame point image (H, W, 3) float32 and validity (H, W) of a view (pinhole back-projection
+    with OpenCV camera axes, ``p_map = T_map_cam @ p_cam``; the same as ``pointcloud.depth_to_points``)."""
+    intr = view.intrinsics
+    H, W = int(intr.height), int(intr.width)
+    d = np.nan_to_num(
+        np.asarray(view.depth if depth is None else depth, np.float32), nan=0.0, posinf=0.0, neginf=0.0
+    )
+    valid = d > 0
+    T = np.asarray(view.T_map_cam, np.float64)
+    x = ((np.arange(W, dtype=np.float32) - np.float32(intr.cx)) / np.float32(intr.fx))[None, :] * d
+    y = ((np.arange(H, dtype=np.float32) - np.float32(intr.cy)) / np.float32(intr.fy))[:, None] * d
+    R = T[:3, :3].astype(np.float32)
+    t = T[:3, 3].astype(np.float32)
+    P = np.empty((H, W, 3), np.float32)
+    for k in range(3):
+        P[..., k] = R[k, 0] * x + R[k, 1] * y + R[k, 2] * d + t[k]
+    P[~valid] = 0.0
+    return P, valid

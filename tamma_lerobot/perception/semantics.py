@@ -1,0 +1,533 @@
+"""Multi-view fusion of per-view instance masks into the scene's object instances.
+
+``fuse_views(views, segmentations)`` lifts every mask of every view to map-frame points with that
+view's depth and pose, associates the masks across views by 3-D overlap (the fraction of a mask's
+points within ``match_dist_m`` of an instance's points, one-to-one per view by the Hungarian
+method), merges instances that overlap after the pass, drops those seen in fewer than ``min_views``
+views, and returns a :class:`SceneSemantics`. Views are taken nearest first (close table views
+shape the instances before far overviews add to them). Two instances that one mask covers and that
+no view saw as separate masks are pieces of one object (early views saw it in part) and are joined;
+a mask that covers two instances some view did separate (two touching objects merged by one view)
+adds no points, and its pixels go to the nearest of them in the instance images.
+
+Returns:
+
+- ``instances``: :class:`ObjectInstance` (id, category, colour, centre in the map, points (M, 3),
+  extent, subscene, n_views, scores ...), ids 0..N-1 ordered by subscene then position;
+- ``instance_images``: for every input view an (H, W) int32 image of global instance ids (-1: none),
+  so the Gaussian scene memory can carry an instance id per Gaussian.
+
+Per instance:
+
+- **points**: the union of its masks' points on a ``voxel_m`` grid, keeping the voxels seen in at
+  least two of its views (one-view strays are dropped) once it has four views or more.
+- **centre**: the centre of the footprint's minimum-area rectangle in xy; z halfway between its
+  support surface (the median support height of its masks; the lowest points when none is known)
+  and its top. This is the bounding-box centre of ``ground_truth_objects``, up to what the views
+  saw. **extent**: (length, width, height) of that rectangle and height, ``yaw`` its direction.
+- **colour**: the mean of two colour-score vectors, named by ``classical.colour_name``: the HSV
+  scores of the fused voxels' colours (each surface patch once, whatever the number of views that saw
+  it) and the pixel-weighted mean of the masks' own scores (a backend may know better than HSV).
+- **category**: for a backend whose categories come from per-view shape (the classical one), the
+  shape classifier re-run on the fused points (all views together see the whole object), mixed
+  with the per-view votes; otherwise the confidence- and pixel-weighted mean of the per-view scores.
+- **subscene**: the table whose scan views saw it most (a sighting from a view aimed at another
+  table more than 0.8 m away counts a quarter); with no table view, the nearest subscene aim point
+  within 1 m, else ``"room"``. The aim point of a subscene is the median of its views' central
+  pixels in the map.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+
+from tamma_lerobot.perception.segmentation.base import (
+    CATEGORIES,
+    PALETTE,
+    ViewSegmentation,
+    argmax_key,
+    normalise_scores,
+)
+from tamma_lerobot.perception.segmentation.classical import (
+    category_scores,
+    colour_name,
+    colour_scores,
+    lift_view,
+    shape_features,
+)
+
+
+@dataclass
+class ObjectInstance:
+    """A global object instance of the scene (see the module docstring)."""
+
+    id: int
+    category: str
+    colour: str
+    centre: np.ndarray
+    points: np.ndarray
+    extent: np.ndarray
+    subscene: str | None
+    n_views: int
+    scores: dict
+    kind: str | None = None
+    yaw: float = 0.0
+    support_height: float | None = None
+    point_colours: np.ndarray | None = None
+    views: list[int] = field(default_factory=list)
+
+    @property
+    def description(self) -> str:
+        """``"<colour> <category>"`` (the kind for a toy: ``"yellow duck"``)."""
+        noun = self.kind if (self.category == "toy" and self.kind) else self.category
+        return f"{self.colour} {noun}"
+
+    def label(self) -> str:
+        """``"green mug on table_2"``."""
+        where = f" on {self.subscene}" if self.subscene and self.subscene != "room" else ""
+        return f"{self.description}{where}"
+
+    def to_dict(self) -> dict:
+        return {
+            "id": self.id,
+            "category": self.category,
+            "kind": self.kind,
+            "colour": self.colour,
+            "centre": [float(x) for x in self.centre],
+            "extent": [float(x) for x in self.extent],
+            "yaw": float(self.yaw),
+            "subscene": self.subscene,
+            "n_views": self.n_views,
+            "n_points": int(len(self.points)),
+            "confidence": float(self.scores.get("confidence", 0.0)),
+            "category_scores": dict(self.scores.get("category", {})),
+            "colour_scores": dict(self.scores.get("colour", {})),
+        }
+
+
+@dataclass
+class SceneSemantics:
+    """Fused instances, one instance-id image per input view, the per-view segmentations and the
+    subscenes' aim points ``{name: {"centre": (x, y, z), "n_views": n}}``."""
+
+    instances: list[ObjectInstance]
+    instance_images: list[np.ndarray]
+    segmentations: list[ViewSegmentation]
+    subscenes: dict[str, dict]
+
+    def __len__(self) -> int:
+        return len(self.instances)
+
+    def __iter__(self):
+        return iter(self.instances)
+
+    def get(self, instance_id: int) -> ObjectInstance:
+        for inst in self.instances:
+            if inst.id == instance_id:
+                return inst
+        raise KeyError(f"no instance {instance_id}: the scene has ids 0..{len(self.instances) - 1}")
+
+    def in_subscene(self, name: str) -> list[ObjectInstance]:
+        return [i for i in self.instances if i.subscene == name]
+
+    def summary(self) -> str:
+        """One line per subscene: ``table_0: green bottle, white plate, ...``."""
+        by: dict[str, list[str]] = {}
+        for inst in self.instances:
+            by.setdefault(str(inst.subscene), []).append(inst.description)
+        return "; ".join(f"{k}: {', '.join(sorted(v))}" for k, v in sorted(by.items()))
+
+
+class _Track:
+    """An instance being built: its masks' points (chunks with their view), voxelised on demand."""
+
+    def __init__(self, voxel: float):
+        self.voxel = voxel
+        self.chunks: list[tuple] = []  # (voxel keys, point sums, colour sums, counts, view)
+        self.members: list[tuple[int, int]] = []
+        self._cache: tuple | None = None
+        self._tree: cKDTree | None = None
+        self.lo = np.full(3, np.inf)
+        self.hi = np.full(3, -np.inf)
+
+    def add(self, view_idx: int, mask_idx: int, pts: np.ndarray, rgb: np.ndarray) -> None:
+        """Add a mask's points (N, 3) and colours (N, 3), voxelised at once."""
+        self.members.append((view_idx, mask_idx))
+        keys = _voxel_keys(pts, self.voxel)
+        uk, inv = np.unique(keys, return_inverse=True)
+        k = len(uk)
+        cnt = np.bincount(inv, minlength=k).astype(np.float64)
+        s_pts = np.stack([np.bincount(inv, pts[:, d], k) for d in range(3)], 1)
+        s_rgb = np.stack([np.bincount(inv, rgb[:, d].astype(np.float64), k) for d in range(3)], 1)
+        self.chunks.append((uk, s_pts, s_rgb, cnt, view_idx))
+        self.lo = np.minimum(self.lo, pts.min(0))
+        self.hi = np.maximum(self.hi, pts.max(0))
+        self._cache = self._tree = None
+
+    def absorb(self, other: _Track) -> None:
+        self.members += other.members
+        self.chunks += other.chunks
+        self.lo = np.minimum(self.lo, other.lo)
+        self.hi = np.maximum(self.hi, other.hi)
+        self._cache = self._tree = None
+
+    def voxels(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Voxel centres (mean of their points) (K, 3), mean colours (K, 3) and the number of distinct
+        views that saw each voxel (K,)."""
+        if self._cache is None:
+            keys = np.concatenate([c[0] for c in self.chunks])
+            s_pts = np.concatenate([c[1] for c in self.chunks])
+            s_rgb = np.concatenate([c[2] for c in self.chunks])
+            cnt = np.concatenate([c[3] for c in self.chunks])
+            vid = np.concatenate([np.full(len(c[0]), c[4], np.int64) for c in self.chunks])
+            uk, inv = np.unique(keys, return_inverse=True)
+            k = len(uk)
+            n = np.bincount(inv, cnt, k)
+            cen = np.stack([np.bincount(inv, s_pts[:, d], k) for d in range(3)], 1) / n[:, None]
+            col = np.stack([np.bincount(inv, s_rgb[:, d], k) for d in range(3)], 1) / n[:, None]
+            nv = int(vid.max()) + 1
+            pair = np.unique(inv.astype(np.int64) * nv + vid)
+            nview = np.bincount(pair // nv, minlength=k)
+            self._cache = (cen, col, nview)
+        return self._cache
+
+    def centres(self) -> np.ndarray:
+        return self.voxels()[0]
+
+    def kdtree(self) -> cKDTree:
+        if self._tree is None:
+            self._tree = cKDTree(self.centres())
+        return self._tree
+
+    def views(self) -> set[int]:
+        return {v for v, _ in self.members}
+
+    def near(self, pts: np.ndarray, dist: float) -> np.ndarray:
+        """Distance (N,) of each of ``pts`` to this track's voxels (inf beyond ``dist``)."""
+        lo, hi = pts.min(0), pts.max(0)
+        if not self.chunks or (lo > self.hi + dist).any() or (hi < self.lo - dist).any():
+            return np.full(len(pts), np.inf)
+        d, _ = self.kdtree().query(pts, k=1, distance_upper_bound=dist)
+        return d
+
+    def overlap(self, pts: np.ndarray, dist: float) -> float:
+        """Fraction of ``pts`` within ``dist`` of this track's voxels."""
+        if not len(pts):
+            return 0.0
+        return float(np.isfinite(self.near(pts, dist)).mean())
+
+
+def _voxel_keys(pts: np.ndarray, voxel: float) -> np.ndarray:
+    """One int64 key per point of its ``voxel`` cell (21 bits per axis: +-5 km at 5 mm)."""
+    ijk = np.floor(pts / voxel).astype(np.int64) + (1 << 20)
+    return (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
+
+
+def _overlaps(samples: list[np.ndarray], tracks: list[_Track], dist: float) -> np.ndarray:
+    """(masks, tracks) fraction of each mask's sample points within ``dist`` of each track."""
+    cost = np.zeros((len(samples), len(tracks)))
+    for j, smp in enumerate(samples):
+        if len(smp) >= 5:
+            for t, tr in enumerate(tracks):
+                cost[j, t] = tr.overlap(smp, dist)
+    return cost
+
+
+def _merge_into(keep: _Track, other: _Track, assign: dict) -> None:
+    """Move ``other`` into ``keep`` and point every assignment of ``other`` at ``keep``."""
+    keep.absorb(other)
+    for k, v in assign.items():
+        if v is other:
+            assign[k] = keep
+        elif isinstance(v, tuple):
+            v[1][:] = [keep if t is other else t for t in v[1]]
+
+
+def _fragments_of_one(tracks: list[_Track], hits, pts: np.ndarray, dist: float) -> bool:
+    """Whether the instances ``hits`` that one mask overlaps are pieces of a single object: no view
+    saw two of them as separate masks, and each lies mostly (>= 50 %) within the mask's points."""
+    views = [tracks[t].views() for t in hits]
+    for a in range(len(views)):
+        for b in range(a + 1, len(views)):
+            if views[a] & views[b]:
+                return False
+    tree = cKDTree(pts)
+    for t in hits:
+        d, _ = tree.query(tracks[t].centres(), k=1, distance_upper_bound=dist)
+        if np.isfinite(d).mean() < 0.5:
+            return False
+    return True
+
+
+def _subsample(a: np.ndarray, n: int) -> np.ndarray:
+    if len(a) <= n:
+        return a
+    return a[np.linspace(0, len(a) - 1, n).astype(np.int64)]
+
+
+def fuse_views(
+    views,
+    segmentations: list[ViewSegmentation],
+    *,
+    voxel_m: float = 0.005,
+    match_dist_m: float = 0.015,
+    match_overlap: float = 0.3,
+    fragment_overlap: float = 0.5,
+    blob_overlap: float = 0.2,
+    merge_overlap: float = 0.5,
+    min_views: int | None = None,
+    shape_category: bool | None = None,
+    geometry_weight: float = 0.75,
+    max_points_per_mask: int = 4000,
+    min_width_m: float = 0.02,
+    max_length_m: float = 0.38,
+    min_aspect: float = 0.1,
+    keep_segmentations: bool = True,
+) -> SceneSemantics:
+    """Fuse per-view masks into global instances (module docstring). Views are taken nearest first
+    (the median depth of their masks), so the close table views shape the instances before far
+    overview views add to them. A mask that overlaps two instances by at least ``blob_overlap`` each
+    (two objects that one view could not separate) adds no points; its pixels go to the nearest of
+    them in the instance images. ``min_views`` defaults to 2 when there are at least 4 views, else
+    1; ``shape_category`` defaults to the segmentations' own flag. Instances narrower than
+    ``min_width_m`` or than ``min_aspect`` times their length (an edge of furniture: a chair's
+    backrest above its seat, a shelf's side) or longer than ``max_length_m`` (the walls of a sink's
+    basin; the basket, 30 cm, is the largest object of the catalogue) are dropped.
+    ``keep_segmentations=False`` leaves the per-view masks out of the result (a 63-view scan's
+    masks are ~20 MB when pickled; the instance images carry the same labels)."""
+    if len(views) != len(segmentations):
+        raise ValueError(f"{len(views)} views but {len(segmentations)} segmentations: pass one per view")
+    if shape_category is None:
+        shape_category = any(s.shape_category for s in segmentations)
+    if min_views is None:
+        min_views = 2 if len(views) >= 4 else 1
+    tracks: list[_Track] = []
+    assign: dict[tuple[int, int], object] = {}  # (view, mask) -> track, or (pixel idx, [track per pixel])
+    aims: dict[str, list[np.ndarray]] = {}
+    lifted_views = []
+    for view, seg in zip(views, segmentations, strict=True):
+        P, valid = lift_view(view)
+        H, W = valid.shape
+        if view.subscene and valid[H // 2, W // 2]:
+            aims.setdefault(str(view.subscene), []).append(P[H // 2, W // 2].astype(np.float64))
+        d = np.asarray(view.depth)
+        any_mask = np.zeros((H, W), bool)
+        for m in seg.masks:
+            any_mask |= np.asarray(m.mask, bool)
+        any_mask &= valid
+        lifted_views.append((P, valid, float(np.median(d[any_mask])) if any_mask.any() else np.inf))
+    order = sorted(range(len(views)), key=lambda i: lifted_views[i][2])
+    for vi in order:
+        seg = segmentations[vi]
+        if not seg.masks:
+            continue
+        P, valid, _ = lifted_views[vi]
+        rgb = np.asarray(views[vi].rgb).reshape(-1, 3)
+        lifted = []
+        for m in seg.masks:
+            idx = np.flatnonzero((np.asarray(m.mask, bool) & valid).ravel())
+            lifted.append((idx, P.reshape(-1, 3)[idx].astype(np.float64), rgb[idx]))
+        samples = [_subsample(p, 600) for _, p, _ in lifted]
+        cost = _overlaps(samples, tracks, match_dist_m)
+        # instances that one mask covers and no view saw apart are pieces of one object seen in part
+        for j, (_, pts, _) in enumerate(lifted):
+            hits = np.flatnonzero(cost[j] >= blob_overlap) if tracks else np.zeros(0, int)
+            if len(hits) >= 2 and _fragments_of_one(tracks, hits, pts, match_dist_m):
+                keep_t = tracks[hits[0]]
+                for t in hits[1:]:
+                    _merge_into(keep_t, tracks[t], assign)
+                gone = {id(tracks[t]) for t in hits[1:]}
+                tracks = [t for t in tracks if id(t) not in gone]
+                cost = _overlaps(samples, tracks, match_dist_m)
+        matched: dict[int, int] = {}
+        if tracks:
+            rows, cols = linear_sum_assignment(-cost)
+            for r, c in zip(rows, cols, strict=True):
+                if cost[r, c] >= match_overlap:
+                    matched[r] = c
+        new_tracks = []
+        for j, (idx, pts, col) in enumerate(lifted):
+            if len(pts) < 5:
+                continue
+            hits = np.flatnonzero(cost[j] >= blob_overlap) if tracks else np.zeros(0, int)
+            if len(hits) >= 2 and cost[j, hits].max() < 0.9:
+                # one mask over two instances: split its pixels by the nearest instance, add nothing
+                dist = np.stack([tracks[t].near(pts, 2 * match_dist_m) for t in hits], 1)
+                best = hits[dist.argmin(1)]
+                best[~np.isfinite(dist.min(1))] = -1
+                assign[(vi, j)] = (idx, [tracks[t] if t >= 0 else None for t in best])
+                continue
+            if j in matched:
+                tr = tracks[matched[j]]
+            elif tracks and cost[j].max() >= fragment_overlap:  # a fragment of an object this view split
+                tr = tracks[int(cost[j].argmax())]
+            else:
+                tr = _Track(voxel_m)
+                new_tracks.append(tr)
+            keep = np.linspace(0, len(pts) - 1, min(len(pts), max_points_per_mask)).astype(np.int64)
+            tr.add(vi, j, pts[keep], col[keep])
+            assign[(vi, j)] = tr
+        tracks += new_tracks
+
+    # merge tracks that overlap (an object first seen as two fragments, then whole)
+    merged = True
+    while merged:
+        merged = False
+        for a in range(len(tracks)):
+            for b in range(a + 1, len(tracks)):
+                ta, tb = tracks[a], tracks[b]
+                if (ta.lo > tb.hi + match_dist_m).any() or (tb.lo > ta.hi + match_dist_m).any():
+                    continue
+                small, big = (ta, tb) if len(ta.centres()) <= len(tb.centres()) else (tb, ta)
+                if big.overlap(small.centres(), match_dist_m * 0.7) >= merge_overlap:
+                    _merge_into(ta, tb, assign)
+                    tracks.pop(b)
+                    merged = True
+                    break
+            if merged:
+                break
+
+    aim_pts = {k: np.median(np.array(v), 0) for k, v in aims.items()}
+    built = []
+    for tr in tracks:
+        if len(tr.views()) < min_views:
+            continue
+        inst = _build_instance(tr, views, segmentations, shape_category, geometry_weight, aim_pts)
+        if (
+            inst is not None
+            and inst.extent[1] >= max(min_width_m, min_aspect * inst.extent[0])
+            and inst.extent[0] <= max_length_m
+        ):
+            built.append((inst, tr))
+    built.sort(
+        key=lambda it: (
+            str(it[0].subscene),
+            round(float(it[0].centre[0]), 3),
+            round(float(it[0].centre[1]), 3),
+        )
+    )
+    ids: dict[int, int] = {}
+    instances = []
+    for new_id, (inst, tr) in enumerate(built):
+        inst.id = new_id
+        ids[id(tr)] = new_id
+        instances.append(inst)
+    images = []
+    for vi, (view, seg) in enumerate(zip(views, segmentations, strict=True)):
+        img = np.full((int(view.intrinsics.height), int(view.intrinsics.width)), -1, np.int32)
+        flat = img.reshape(-1)
+        for j, m in enumerate(seg.masks):
+            a = assign.get((vi, j))
+            if isinstance(a, tuple):
+                idx, trs = a
+                flat[idx] = [ids.get(id(t), -1) if t is not None else -1 for t in trs]
+            elif a is not None and id(a) in ids:
+                img[np.asarray(m.mask, bool)] = ids[id(a)]
+        images.append(img)
+    subs = {k: {"centre": tuple(float(x) for x in v), "n_views": len(aims[k])} for k, v in aim_pts.items()}
+    return SceneSemantics(instances, images, list(segmentations) if keep_segmentations else [], subs)
+
+
+def _build_instance(
+    tr: _Track, views, segs, shape_category: bool, geometry_weight: float, aim_pts: dict[str, np.ndarray]
+) -> ObjectInstance | None:
+    n_views = len(tr.views())
+    cen, rgb, nview = tr.voxels()
+    keep = nview >= (2 if n_views >= 4 else 1)
+    if keep.sum() < 10:
+        keep[:] = True
+    pts = cen[keep]
+    cols = rgb[keep].clip(0, 255).astype(np.uint8)
+    masks = [segs[v].masks[j] for v, j in tr.members]
+    w = np.array([max(1, m.n_pixels) * max(1e-3, m.confidence) for m in masks], float)
+    # colour from the fused voxels (each surface patch once, lit or shaded as it is), mixed with the
+    # masks' own scores (a backend may know better than HSV)
+    vox_col = colour_scores(cols)
+    mask_col = {
+        c: float(sum(wi * m.colour_scores.get(c, 0.0) for wi, m in zip(w, masks, strict=True)) / w.sum())
+        for c in PALETTE
+    }
+    col = {c: 0.5 * vox_col[c] + 0.5 * mask_col[c] for c in PALETTE}
+    view_cat = {
+        c: float(sum(wi * m.category_scores.get(c, 0.0) for wi, m in zip(w, masks, strict=True)) / w.sum())
+        for c in CATEGORIES
+    }
+    sup = [m.support_height for m in masks if m.support_height is not None]
+    support = float(np.median(sup)) if sup else None
+    feat = shape_features(pts, support)
+    if shape_category:
+        geo, geo_kind = category_scores(feat)
+        cat = normalise_scores(
+            {
+                c: geo[c] ** geometry_weight * max(view_cat[c], 1e-6) ** (1 - geometry_weight)
+                for c in CATEGORIES
+            },
+            CATEGORIES,
+        )
+    else:
+        cat = normalise_scores(view_cat, CATEGORIES)
+        geo_kind = None
+    category = argmax_key(cat)
+    kinds = [m.kind for m in masks if m.kind and m.category == category]
+    if category == "toy":
+        if geo_kind and shape_category:
+            kind = geo_kind
+        elif kinds:
+            kind = max(set(kinds), key=kinds.count)
+        else:
+            kind = category_scores(feat)[1]
+    else:
+        kind = None
+    base = support if support is not None else float(np.percentile(pts[:, 2], 0.5))
+    height = feat["height"]
+    centre = np.array([feat["cx"], feat["cy"], base + height / 2.0])
+    # subscene: the table whose views saw it most (far sightings count a quarter)
+    votes: dict[str, float] = {}
+    for v in tr.views():
+        s = views[v].subscene
+        if not s or s == "room":
+            continue
+        wv = 1.0
+        if s in aim_pts and math.dist(aim_pts[s][:2], centre[:2]) > 0.8:
+            wv = 0.25
+        votes[s] = votes.get(s, 0.0) + wv
+    if votes:
+        subscene = max(
+            votes.items(), key=lambda kv: (kv[1], -math.dist(aim_pts.get(kv[0], centre)[:2], centre[:2]))
+        )[0]
+    else:
+        near = sorted(aim_pts.items(), key=lambda kv: math.dist(kv[1][:2], centre[:2]))
+        subscene = near[0][0] if near and math.dist(near[0][1][:2], centre[:2]) < 1.0 else "room"
+    conf = float(np.clip(np.mean([m.confidence for m in masks]) * min(1.0, n_views / 3.0), 0.0, 1.0))
+    return ObjectInstance(
+        -1,
+        category,
+        colour_name(col),
+        centre,
+        pts,
+        np.array([feat["length"], feat["width"], height]),
+        subscene,
+        n_views,
+        {"category": cat, "colour": col, "confidence": conf, "view_category": view_cat, "shape": feat},
+        kind,
+        feat["yaw"],
+        support,
+        cols,
+        sorted(tr.views()),
+    )
+
+
+def build_semantics(views, segmenter=None, **fuse_kwargs) -> SceneSemantics:
+    """Segment every view (``segmenter``: a ``Segmenter``, a backend name, or None for the classical
+    one) and fuse the masks (``fuse_views``)."""
+    from tamma_lerobot.perception.segmentation.base import get_segmenter
+
+    if segmenter is None or isinstance(segmenter, str):
+        segmenter = get_segmenter(segmenter or "classical")
+    segs = segmenter.segment_views(views)
+    return fuse_views(views, segs, **fuse_kwargs)

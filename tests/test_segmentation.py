@@ -1,0 +1,414 @@
+"""Segmentation backends: colour names, shape categories, the classical segmenter against the simulator's
+ground-truth masks, the oracle, the U-Net's training and weights, and the open-vocabulary loader."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tamma_lerobot.perception.segmentation import (
+    CATEGORIES,
+    PALETTE,
+    SegmentationError,
+    ViewSegmentation,
+    get_segmenter,
+)
+from tamma_lerobot.perception.segmentation.classical import (
+    ClassicalSegmenter,
+    category_scores,
+    colour_name,
+    colour_scores,
+    shape_features,
+)
+
+
+@pytest.fixture(scope="module")
+def scan():
+    from tamma_lerobot.perception.views import sim_scan
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+    sim = TammaRoomSim(layout="three_tables", seed=0, width=320, height=240)
+    views = sim_scan(sim, n_views=8, room_views=0)
+    yield sim, views
+    sim.close()
+
+
+def _px(rgb, n=200):
+    return np.tile(np.array(rgb, np.uint8)[None], (n, 1))
+
+
+@pytest.mark.parametrize(
+    "rgb,name",
+    [
+        ((220, 30, 25), "red"),
+        ((255, 120, 190), "pink"),
+        ((245, 130, 20), "orange"),
+        ((240, 205, 25), "yellow"),
+        ((30, 160, 55), "green"),
+        ((30, 75, 215), "blue"),
+        ((130, 40, 200), "purple"),
+        ((110, 70, 40), "brown"),
+        ((240, 240, 235), "white"),
+        ((120, 120, 124), "grey"),
+        ((20, 20, 22), "black"),
+        ((140, 140, 136), "white"),  # a white surface in shade: its lit part below decides
+    ],
+)
+def test_colour_names_cover_the_palette(rgb, name):
+    px = _px(rgb)
+    if rgb == (140, 140, 136):  # shaded white mug: mostly mid-grey, a lit rim
+        px = np.concatenate([px, _px((235, 235, 230), 40)])
+    assert colour_name(colour_scores(px)) == name
+    assert abs(sum(colour_scores(px).values()) - 1) < 1e-6 and set(colour_scores(px)) == set(PALETTE)
+
+
+def test_a_coloured_object_with_white_and_black_parts_keeps_its_colour():
+    car = np.concatenate([_px((215, 30, 25), 80), _px((240, 240, 240), 90), _px((25, 25, 25), 60)])
+    assert colour_name(colour_scores(car)) == "red"
+    pot = np.concatenate([_px((85, 86, 90), 300), _px((20, 20, 20), 30)])  # the grey pot in its light
+    assert colour_name(colour_scores(pot)) == "grey"
+
+
+def _cylinder(r, h, hollow, n=4000, rng=None):
+    rng = rng or np.random.default_rng(0)
+    a = rng.uniform(0, 2 * math.pi, n)
+    z = rng.uniform(0, h, n)
+    side = np.c_[r * np.cos(a), r * np.sin(a), z]
+    rr = r * np.sqrt(rng.uniform(0, 1, n // 2))
+    b = rng.uniform(0, 2 * math.pi, n // 2)
+    cap = np.c_[rr * np.cos(b), rr * np.sin(b), np.full(n // 2, 0.006 if hollow else h)]
+    if hollow:  # the inside bottom is hidden from oblique views: only the rim ring and the walls
+        cap = cap[rr > 0.9 * r]
+    return np.concatenate([side, cap]) + [1.0, 2.0, 0.75]
+
+
+def _box(lx, ly, lz, n=4000, rng=None):
+    rng = rng or np.random.default_rng(0)
+    p = rng.uniform(-0.5, 0.5, (n, 3)) * [lx, ly, lz]
+    face = rng.integers(0, 5, n)  # four sides and the top (the bottom is on the table)
+    for i, (ax, sgn) in enumerate([(0, 1), (0, -1), (1, 1), (1, -1), (2, 1)]):
+        p[face == i, ax] = sgn * [lx, ly, lz][ax] / 2
+    return p + [0.3, -0.2, 0.75 + lz / 2]
+
+
+@pytest.mark.parametrize(
+    "points,expect",
+    [
+        (lambda: _cylinder(0.036, 0.09, True), "cup"),
+        (lambda: _cylinder(0.033, 0.21, False), "bottle"),
+        (lambda: _box(0.05, 0.05, 0.05), "cube"),
+        (lambda: _box(0.09, 0.06, 0.03), "sponge"),
+        (lambda: _box(0.30, 0.22, 0.12) * [1, 1, 1], "basket"),
+    ],
+)
+def test_shape_categories_of_synthetic_primitives(points, expect):
+    pts = points()
+    if expect == "basket":  # open box: walls only, no lid
+        c = pts.mean(0)
+        pts = pts[pts[:, 2] < pts[:, 2].max() - 1e-6]
+        pts = np.concatenate(
+            [pts, c + np.random.default_rng(1).uniform(-1, 1, (500, 3)) * [0.14, 0.1, 0] - [0, 0, 0.055]]
+        )
+    f = shape_features(pts, 0.75)
+    scores, _ = category_scores(f)
+    assert max(scores, key=scores.get) == expect, (f, scores)
+    assert set(scores) == set(CATEGORIES)
+
+
+def test_shape_features_measure_size_and_hollowness():
+    f = shape_features(_cylinder(0.036, 0.09, True), 0.75)
+    assert abs(f["length"] - 0.072) < 0.004 and abs(f["height"] - 0.09) < 0.003 and f["hollow"] > 0.8
+    g = shape_features(_box(0.05, 0.05, 0.05), 0.75)
+    assert abs(g["length"] - 0.05) < 0.003 and g["hollow"] < 0.2 and g["fill"] > 0.95
+
+
+def test_classical_masks_match_the_simulator_masks(scan):
+    sim, views = scan
+    seg = ClassicalSegmenter()
+    objects = set(sim.object_specs)
+    purity, recall_hits, recall_n, plane_err = [], 0, 0, []
+    heights = {t["name"]: t["height"] for t in sim.ground_truth_tables()}
+    for v in views[::2]:
+        res = seg.segment(v)
+        assert isinstance(res, ViewSegmentation) and res.backend == "classical" and res.shape_category
+        gt = sim.segmentation(v.T_map_cam)
+        names = np.array(gt["label_names"])[gt["labels"]]
+        for m in res.masks:
+            assert m.mask.shape == v.depth.shape and m.mask.dtype == bool
+            assert m.colour in PALETTE and m.category in CATEGORIES and 0 < m.confidence <= 1
+            vals, cnt = np.unique(names[m.mask], return_counts=True)
+            purity.append(cnt.max() / cnt.sum())
+        for obj in objects:
+            g = names == obj
+            if g.sum() < 300:
+                continue
+            recall_n += 1
+            ious = [(m.mask & g).sum() / (m.mask | g).sum() for m in res.masks]
+            recall_hits += int(max(ious, default=0) >= 0.6)
+        # the support plane of the view's table is at the table's height
+        if res.planes:
+            best = min(res.planes, key=lambda p: abs(p.height - heights[v.subscene]))
+            plane_err.append(abs(best.height - heights[v.subscene]))
+    assert len(purity) > 20 and np.mean(purity) > 0.97
+    assert recall_n > 20 and recall_hits / recall_n > 0.9, f"{recall_hits}/{recall_n}"
+    assert len(plane_err) > 8 and max(plane_err) < 0.005
+
+
+def test_the_floor_and_an_empty_view_give_no_objects(scan):
+    sim, views = scan
+    v = views[0]
+    empty = type(v)(v.rgb.copy(), np.zeros_like(v.depth), v.T_map_cam, v.intrinsics, v.subscene)
+    assert ClassicalSegmenter().segment(empty).masks == []
+    floor = type(v)(v.rgb.copy(), np.full_like(v.depth, 0.8), v.T_map_cam, v.intrinsics, v.subscene)
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking straight down from 0.8 m: a plane at z = 0 (the floor)
+    T[2, 3] = 0.8
+    floor.T_map_cam = T
+    res = ClassicalSegmenter().segment(floor)
+    assert res.masks == [] and res.planes == []
+
+
+def test_oracle_segmenter_is_ground_truth(scan):
+    sim, views = scan
+    seg = get_segmenter("oracle", sim=sim)
+    res = seg.segment(views[2])
+    gt = sim.segmentation(views[2].T_map_cam)
+    names = np.array(gt["label_names"])
+    specs = sim.object_specs
+    assert res.masks and res.backend == "oracle"
+    for m in res.masks:
+        name = m.meta["name"]
+        assert np.array_equal(m.mask, names[gt["labels"]] == name)
+        assert m.category == specs[name].category and m.colour == specs[name].colour
+    est = get_segmenter("oracle", sim=sim, labels="estimated").segment(views[2])
+    assert est.shape_category and len(est.masks) == len(res.masks)
+
+
+def test_get_segmenter_names():
+    assert get_segmenter("classical").name == "classical"
+    with pytest.raises(ValueError, match="classical, unet, open_vocab or oracle"):
+        get_segmenter("sam3")
+
+
+# ---- U-Net ---------------------------------------------------------------------------------------
+
+
+def test_unet_trains_a_few_steps_and_its_weights_round_trip(tmp_path, scan):
+    import torch
+
+    from tamma_lerobot.perception.segmentation import unet as U
+
+    sim, views = scan
+    data = U.dataset_from_views(sim, views[:6], size=(80, 60))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # two busy cores shared with other jobs: more threads only thrash
+    try:
+        _train_and_round_trip(U, data, tmp_path)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train_and_round_trip(U, data, tmp_path):
+    import torch
+
+    assert data["x"].shape[1:] == (5, 60, 80) and data["y"].max() < len(U.CLASSES)
+    assert (data["y"] >= 2).any() and data["b"].any()  # objects and their boundaries are labelled
+    torch.manual_seed(0)
+    model, losses = U.train(data, batch=4, lr=1e-2, base=8, max_steps=30, log=lambda *_: None)
+    assert np.mean(losses[-5:]) < 0.8 * np.mean(losses[:5]), losses
+    path = U.save_weights(model, tmp_path / "w.pt", {"base": 8, "input_size": [80, 60]})
+    assert path.stat().st_size < 2_000_000
+    loaded, cfg = U.load_weights(path)
+    x = torch.from_numpy(data["x"][:2].astype(np.float32))
+    with torch.no_grad():
+        a, b = model(x), loaded(x)
+    assert torch.allclose(a, b, atol=2e-2)  # fp16 storage
+    seg = U.UNetSegmenter(weights=path)
+    assert seg.input_size == (80, 60)
+    with pytest.raises(SegmentationError, match="unet train"):
+        U.load_weights(tmp_path / "missing.pt")
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(Exception):  # noqa: B017 (torch raises its own unpickling error)
+        U.load_weights(tmp_path / "bad.pt")
+
+
+def test_shipped_unet_weights_segment_the_room(scan):
+    from tamma_lerobot.perception.segmentation import unet as U
+
+    if not U.DEFAULT_WEIGHTS.is_file():
+        pytest.skip(f"no shipped weights at {U.DEFAULT_WEIGHTS}")
+    assert U.DEFAULT_WEIGHTS.stat().st_size < 2_000_000
+    sim, views = scan
+    seg = U.UNetSegmenter(threads=1)
+    hits = n = 0
+    for v in views[1::3]:
+        res = seg.segment(v)
+        gt = sim.segmentation(v.T_map_cam)
+        names = np.array(gt["label_names"])[gt["labels"]]
+        for obj, spec in sim.object_specs.items():
+            g = names == obj
+            if g.sum() < 300:
+                continue
+            n += 1
+            best = max(res.masks, key=lambda m: (m.mask & g).sum(), default=None)
+            hits += int(
+                best is not None
+                and (best.mask & g).sum() / (best.mask | g).sum() >= 0.5
+                and best.category == spec.category
+            )
+    assert n > 10 and hits / n >= 0.6, f"{hits}/{n}"
+
+
+# ---- open vocabulary -----------------------------------------------------------------------------
+
+
+def test_open_vocab_without_a_directory_names_what_is_missing(tmp_path, monkeypatch):
+    from tamma_lerobot.perception.segmentation.open_vocab import OpenVocabSegmenter
+
+    monkeypatch.delenv("TAMMA_OPEN_VOCAB_DIR", raising=False)
+    with pytest.raises(SegmentationError, match="model_dir") as e:
+        OpenVocabSegmenter()
+    assert "\n" not in str(e.value)
+    with pytest.raises(SegmentationError) as e:
+        OpenVocabSegmenter(tmp_path / "nowhere")
+    assert str(tmp_path / "nowhere") in str(e.value) and "\n" not in str(e.value)
+    (tmp_path / "m" / "detector").mkdir(parents=True)
+    with pytest.raises(SegmentationError) as e:
+        OpenVocabSegmenter(tmp_path / "m")
+    assert str(tmp_path / "m" / "sam") in str(e.value)
+    (tmp_path / "m" / "sam").mkdir()
+    with pytest.raises(SegmentationError) as e:  # empty directories: no transformers, or nothing to load
+        OpenVocabSegmenter(tmp_path / "m")
+    msg = str(e.value)
+    assert ("open-vocab" in msg and "transformers" in msg) or "cannot load" in msg
+    assert "\n" not in msg
+
+
+def _tiny_open_vocab(root):
+    """A randomly initialised GroundingDINO and SAM, a few kB each, saved like real checkpoints."""
+    import torch
+    from transformers import (
+        BertConfig,
+        BertTokenizerFast,
+        GroundingDinoConfig,
+        GroundingDinoForObjectDetection,
+        GroundingDinoImageProcessor,
+        GroundingDinoProcessor,
+        SamConfig,
+        SamImageProcessor,
+        SamModel,
+        SamProcessor,
+        SwinConfig,
+    )
+    from transformers.models.sam.configuration_sam import (
+        SamMaskDecoderConfig,
+        SamPromptEncoderConfig,
+        SamVisionConfig,
+    )
+
+    torch.manual_seed(0)
+    words = [
+        "[PAD]",
+        "[UNK]",
+        "[CLS]",
+        "[SEP]",
+        "[MASK]",
+        ".",
+        "cup",
+        "mug",
+        "bottle",
+        "plate",
+        "bowl",
+        "basket",
+        "pot",
+        "cube",
+        "sponge",
+        "rubber",
+        "duck",
+        "toy",
+        "car",
+    ]
+    det = root / "detector"
+    det.mkdir(parents=True)
+    (det / "vocab.txt").write_text("\n".join(words) + "\n")
+    tok = BertTokenizerFast(vocab_file=str(det / "vocab.txt"))
+    backbone = SwinConfig(
+        embed_dim=8,
+        depths=[1, 1],
+        num_heads=[1, 1],
+        window_size=4,
+        image_size=64,
+        out_features=["stage1", "stage2"],
+    )
+    text = BertConfig(
+        vocab_size=len(words),
+        hidden_size=16,
+        num_hidden_layers=1,
+        num_attention_heads=2,
+        intermediate_size=32,
+        max_position_embeddings=64,
+    )
+    cfg = GroundingDinoConfig(
+        backbone_config=backbone,
+        text_config=text,
+        d_model=32,
+        encoder_layers=1,
+        decoder_layers=2,
+        encoder_ffn_dim=32,
+        decoder_ffn_dim=32,
+        encoder_attention_heads=2,
+        decoder_attention_heads=2,
+        num_queries=10,
+        num_feature_levels=2,
+        encoder_n_points=2,
+        decoder_n_points=2,
+        max_text_len=64,
+        use_timm_backbone=False,
+        use_pretrained_backbone=False,
+    )
+    GroundingDinoForObjectDetection(cfg).save_pretrained(det)
+    GroundingDinoProcessor(
+        GroundingDinoImageProcessor(size={"shortest_edge": 64, "longest_edge": 96}), tok
+    ).save_pretrained(det)
+    sam = root / "sam"
+    vc = SamVisionConfig(
+        hidden_size=16,
+        num_hidden_layers=1,
+        num_attention_heads=2,
+        mlp_dim=32,
+        image_size=64,
+        patch_size=16,
+        output_channels=16,
+        window_size=2,
+        global_attn_indexes=[0],
+        num_pos_feats=8,
+    )
+    pc = SamPromptEncoderConfig(hidden_size=16, image_size=64, patch_size=16, mask_input_channels=4)
+    mc = SamMaskDecoderConfig(
+        hidden_size=16, num_hidden_layers=1, num_attention_heads=2, mlp_dim=32, iou_head_hidden_dim=16
+    )
+    SamModel(SamConfig(vision_config=vc, prompt_encoder_config=pc, mask_decoder_config=mc)).save_pretrained(
+        sam
+    )
+    SamProcessor(
+        SamImageProcessor(size={"longest_edge": 64}, pad_size={"height": 64, "width": 64})
+    ).save_pretrained(sam)
+
+
+def test_open_vocab_loads_a_tiny_random_model_from_a_local_directory(tmp_path, scan):
+    pytest.importorskip(
+        "transformers",
+        reason="transformers is not installed (the open-vocab extra): only the "
+        "missing-directory error is tested",
+    )
+    from tamma_lerobot.perception.segmentation.open_vocab import OpenVocabSegmenter
+
+    _tiny_open_vocab(tmp_path)
+    seg = OpenVocabSegmenter(tmp_path, box_threshold=0.0, text_threshold=0.0)
+    _, views = scan
+    boxes = seg.detect(views[0].rgb)
+    assert all(len(b) == 4 for b, _, _ in boxes)
+    res = seg.segment(views[0])
+    assert isinstance(res, ViewSegmentation) and res.backend == "open_vocab"
+    for m in res.masks:  # random weights: whatever it finds must still be well-formed
+        assert m.mask.shape == views[0].depth.shape and m.category in CATEGORIES

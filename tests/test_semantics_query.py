@@ -1,0 +1,264 @@
+"""Multi-view fusion into object instances and text queries, checked against the simulator's ground truth
+(seed 0 of the three-table room, a 10-views-per-table scan at 320 x 240)."""
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from tamma_lerobot.perception.query import (
+    AmbiguousQueryError,
+    InstructionError,
+    QueryError,
+    UnknownObjectError,
+    find_object,
+    parse_instruction,
+    parse_query,
+    resolve_instruction,
+)
+from tamma_lerobot.perception.segmentation.classical import ClassicalSegmenter
+from tamma_lerobot.perception.semantics import ObjectInstance, build_semantics, fuse_views
+
+
+@pytest.fixture(scope="module")
+def room():
+    from tamma_lerobot.perception.views import sim_scan
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+    sim = TammaRoomSim(layout="three_tables", seed=0, width=320, height=240)
+    views = sim_scan(sim, n_views=10, room_views=2)
+    segs = ClassicalSegmenter().segment_views(views)
+    scene = fuse_views(views, segs)
+    gt = sim.ground_truth_objects()
+    yield {"sim": sim, "views": views, "segs": segs, "scene": scene, "gt": gt}
+    sim.close()
+
+
+def _match(scene, gt, tol=0.05):
+    """GT index -> instance (centre within ``tol``), by the Hungarian method on centre distance."""
+    G = np.array([g["centre"] for g in gt])
+    C = np.array([i.centre for i in scene.instances])
+    D = np.linalg.norm(G[:, None] - C[None], axis=-1)
+    r, c = linear_sum_assignment(D)
+    return {int(a): scene.instances[b] for a, b in zip(r, c, strict=True) if D[a, b] < tol}, D
+
+
+def test_fusion_finds_the_objects_with_their_centres_colours_categories_and_tables(room):
+    scene, gt = room["scene"], room["gt"]
+    m, D = _match(scene, gt)
+    assert len(m) >= 13, f"found {len(m)}/15 objects within 5 cm: {scene.summary()}"
+    assert len(m) / len(scene.instances) >= 0.85, f"{len(scene.instances)} instances for {len(m)} objects"
+    err = [float(np.linalg.norm(m[k].centre - gt[k]["centre"])) for k in m]
+    assert np.median(err) < 0.02
+    colour_ok = [m[k].colour == gt[k]["colour"] for k in m]
+    cat_ok = [m[k].category == gt[k]["category"] for k in m]
+    sub_ok = [m[k].subscene == gt[k]["table"] for k in m]
+    assert np.mean(colour_ok) >= 0.8, [
+        (gt[k]["name"], m[k].colour) for k in m if m[k].colour != gt[k]["colour"]
+    ]
+    assert np.mean(cat_ok) >= 0.8, [
+        (gt[k]["name"], m[k].category) for k in m if m[k].category != gt[k]["category"]
+    ]
+    assert np.mean(sub_ok) >= 0.95
+    # size: the basket's footprint and the cubes' height
+    for k, inst in m.items():
+        if gt[k]["name"] == "basket":
+            assert abs(inst.extent[0] - 0.30) < 0.02 and abs(inst.extent[1] - 0.22) < 0.02
+        if gt[k]["category"] == "cube":
+            assert abs(inst.extent[2] - gt[k]["size"][2]) < 0.01
+    for inst in scene.instances:
+        assert inst.points.ndim == 2 and inst.points.shape[1] == 3 and len(inst.points) > 20
+        assert inst.n_views >= 2
+        assert abs(sum(inst.scores["category"].values()) - 1) < 1e-6
+
+
+def test_instance_images_label_the_right_pixels(room):
+    scene, views, sim = room["scene"], room["views"], room["sim"]
+    m, _ = _match(scene, room["gt"])
+    gt_name = {inst.id: room["gt"][k]["name"] for k, inst in m.items()}
+    assert len(scene.instance_images) == len(views)
+    pure = []
+    for v, img in list(zip(views, scene.instance_images, strict=True))[::4]:
+        assert img.shape == v.depth.shape and img.dtype == np.int32
+        assert img.min() >= -1 and img.max() < len(scene.instances)
+        seg = sim.segmentation(v.T_map_cam)
+        names = np.array(seg["label_names"])[seg["labels"]]
+        for iid, name in gt_name.items():
+            sel = img == iid
+            if sel.sum() >= 30:
+                pure.append(float((names[sel] == name).mean()))
+    assert len(pure) > 10 and np.mean(pure) > 0.95
+
+
+def test_queries_built_from_ground_truth_return_the_right_object_and_table(room):
+    scene, gt = room["scene"], room["gt"]
+    m, D = _match(scene, gt)
+    descs = [(g["colour"], g["category"]) for g in gt]
+    ok = total = 0
+    for g in gt:
+        if descs.count((g["colour"], g["category"])) != 1:
+            continue
+        noun = {"toy_car": "toy car", "duck": "rubber duck"}.get(g["name"], g["category"])
+        for text in (f"the {g['colour']} {noun}", f"{g['colour']} {noun} on {g['table']}"):
+            total += 1
+            try:
+                r = find_object(text, scene)
+            except QueryError:
+                continue
+            near = float(np.linalg.norm(r.centre - g["centre"])) < 0.05
+            ok += int(near and r.subscene == g["table"] and 0 < r.score <= 1)
+    assert total >= 24 and ok / total >= 0.85, f"{ok}/{total} queries right"
+
+
+def test_ambiguous_and_unknown_queries_raise_with_the_candidates(room):
+    scene = room["scene"]
+    with pytest.raises(AmbiguousQueryError) as e:
+        find_object("the cube", scene)
+    assert len(e.value.candidates) >= 3 and "table_" in str(e.value) and "colour" in str(e.value)
+    assert "\n" not in str(e.value)
+    with pytest.raises(UnknownObjectError) as e:
+        find_object("the pink cup", scene)
+    assert "red cup" in str(e.value) and "\n" not in str(e.value)
+    with pytest.raises(UnknownObjectError, match="flamingo"):
+        find_object("the purple flamingo", scene)
+    with pytest.raises(UnknownObjectError, match="table_2"):  # the green mug is on table_2, not table_1
+        find_object("the green mug on table_1", scene)
+    with pytest.raises(UnknownObjectError, match="no subscene"):
+        find_object("the red cup on table_7", scene)
+
+
+def _inst(i, cat, col, sub, x, kind=None):
+    sc = {"category": {cat: 1.0}, "colour": {col: 1.0}, "confidence": 1.0}
+    return ObjectInstance(
+        i,
+        cat,
+        col,
+        np.array([x, 0.0, 0.75]),
+        np.zeros((30, 3)),
+        np.array([0.05, 0.05, 0.05]),
+        sub,
+        5,
+        sc,
+        kind,
+    )
+
+
+def test_two_red_cubes_are_ambiguous_until_the_table_is_named():
+    insts = [
+        _inst(0, "cube", "red", "table_0", 0.0),
+        _inst(1, "cube", "red", "table_1", 1.0),
+        _inst(2, "cup", "blue", "table_1", 1.2),
+        _inst(3, "toy", "yellow", "table_1", 1.3, "duck"),
+        _inst(4, "toy", "red", "table_0", 0.2, "car"),
+    ]
+    with pytest.raises(AmbiguousQueryError) as e:
+        find_object("the red cube", insts)
+    msg = str(e.value)
+    assert "table_0" in msg and "table_1" in msg and "table" in msg.split("say which by")[1]
+    assert {c.id for c in e.value.candidates} == {0, 1}
+    r = find_object("the red cube on table 1", insts)
+    assert r.instance.id == 1 and r.subscene == "table_1" and np.allclose(r.centre, [1.0, 0.0, 0.75])
+    assert find_object("a glass", insts).instance.id == 2
+    assert find_object("the rubber duck", insts).instance.id == 3
+    assert find_object("red toy car", insts).instance.id == 4
+    assert find_object("the block on table_0", insts).instance.id == 0
+
+
+def test_parse_query_synonyms_and_subscenes():
+    q = parse_query("the gray Tumbler on table 2")
+    assert (q.colour, q.categories, q.subscene) == ("grey", ("cup",), "table_2")
+    assert parse_query("block").categories == ("cube",)
+    assert parse_query("a rubber duck").categories == ("toy",) and parse_query("a rubber duck").kind == "duck"
+    assert parse_query("violet dish").colour == "purple" and parse_query("violet dish").categories == (
+        "plate",
+    )
+    assert (
+        "basket" in parse_query("the container").categories and "cup" in parse_query("container").categories
+    )
+    assert parse_query("bin").categories == ("basket",) and parse_query("saucepan").categories == ("pot",)
+    assert parse_query("the pink cup").colour == "pink"
+    assert parse_query("the toy car on the shelf").subscene == "shelf"
+    assert parse_query("the flamingo").unknown_words == ("flamingo",)
+
+
+def test_parse_the_four_instruction_forms():
+    assert parse_instruction("Move the red cube to the white plate") == {
+        "kind": "pick_place",
+        "object": "red cube",
+        "target": "white plate",
+    }
+    assert parse_instruction("Stack the blue cube onto the yellow cube.") == {
+        "kind": "stack",
+        "object": "blue cube",
+        "target": "yellow cube",
+    }
+    assert parse_instruction("Pour the liquid in the green bottle into the red cup") == {
+        "kind": "pour",
+        "object": "green bottle",
+        "target": "red cup",
+    }
+    assert parse_instruction("Tidy up the table with the basket") == {
+        "kind": "tidy_up",
+        "table": None,
+        "into": "basket",
+    }
+    assert parse_instruction("tidy up table_1 with the brown basket") == {
+        "kind": "tidy_up",
+        "table": "table_1",
+        "into": "brown basket",
+    }
+    assert parse_instruction("Tidy up the table with the rubber duck") == {
+        "kind": "tidy_up",
+        "table": None,
+        "table_of": "rubber duck",
+        "into": "basket",
+    }
+    # variants
+    assert parse_instruction("put the sponge in the bowl")["kind"] == "pick_place"
+    assert parse_instruction("Stack the green cube on top of the red cube")["target"] == "red cube"
+    assert (
+        parse_instruction("Move the green mug on table_2 to the basket")["object"] == "green mug on table_2"
+    )
+    assert parse_instruction("pour the bottle into the blue cup") == {
+        "kind": "pour",
+        "object": "bottle",
+        "target": "blue cup",
+    }
+    for bad in (
+        "dance",
+        "Move the cube",
+        "Stack the cube",
+        "Pour the liquid",
+        "Tidy up the room with the basket",
+        "",
+    ):
+        with pytest.raises(InstructionError) as e:
+            parse_instruction(bad)
+        msg = str(e.value)
+        assert "\n" not in msg and "Move the [A] to the [B]" in msg and "Tidy up the table with [A]" in msg
+        assert "Stack the [A] onto the [B]" in msg and "Pour the liquid in the [A] into the [B]" in msg
+
+
+def test_resolve_instructions_on_the_scanned_room(room):
+    scene, gt = room["scene"], room["gt"]
+    by_name = {g["name"]: g for g in gt}
+    t = resolve_instruction("Move the red cube to the white plate", scene)
+    assert np.linalg.norm(t["object"].centre - by_name["red_cube"]["centre"]) < 0.05
+    assert t["target"].subscene == by_name["plate"]["table"]
+    t = resolve_instruction("Pour the liquid in the bottle into the blue cup", scene)
+    assert t["object"].instance.category == "bottle" and t["target"].subscene == by_name["blue_cup"]["table"]
+    t = resolve_instruction("Tidy up table_1 with the basket", scene)
+    assert t["table"] == "table_1" and t["into"].instance.category == "basket"
+    small = {g["name"] for g in gt if g["table"] == "table_1" and g["category"] in ("cube", "sponge", "toy")}
+    assert len(t["objects"]) >= len(small) - 1
+    with pytest.raises(AmbiguousQueryError):
+        resolve_instruction("Stack the cube onto the yellow cube", scene)
+
+
+def test_build_semantics_with_a_backend_name_and_few_views(room):
+    views = [v for v in room["views"] if v.subscene == "table_2"][:3]
+    scene = build_semantics(views, "classical")
+    assert 1 <= len(scene) <= 8
+    assert all(i.subscene == "table_2" for i in scene)
+    assert set(scene.subscenes) == {"table_2"}
+    with pytest.raises(ValueError, match="one per view"):
+        fuse_views(views, room["segs"][:2])

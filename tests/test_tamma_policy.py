@@ -167,3 +167,40 @@ def test_perceived_runner_on_a_copied_world_solves_a_stack_through_the_policy_li
         assert info["is_success"]
     finally:
         env.close()
+
+
+def test_lerobot_eval_runs_the_tamma_policy_on_perception_only(tmp_path):
+    """lerobot-eval --policy.type=tamma: the episode's scan -> semantics -> scene memory -> query ->
+    refinement -> depth pose -> the perceived-world runner; eval_info.json from LeRobot, the stage
+    report in the env's episode log. Success is not asserted (a one-episode smoke run); the report
+    must show the instruction resolved to perceived instances and refined poses near the truth."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    log = tmp_path / "episodes.jsonl"
+    cmd = [str(Path(sys.executable).parent / "lerobot-eval"), "--policy.type=tamma", "--env.type=tamma_room",
+           "--env.task=stack", "--env.width=160", "--env.height=120", "--env.scan_views=8", "--env.room_views=0",
+           f"--env.episode_log={log}", "--env.episode_length=900", "--policy.refine_iters=5", "--policy.imagine=false",
+           f"--policy.cache_dir={tmp_path / 'cache'}", "--eval.n_episodes=1", "--eval.batch_size=1",
+           "--eval.use_async_envs=false", "--policy.device=cpu", f"--output_dir={tmp_path / 'eval'}", "--seed=2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["per_group"]["tamma_room"]["n_episodes"] == 1
+    rec = json.loads(log.read_text().splitlines()[0])
+    rep = rec["policy"]
+    assert rep["world"] == "perception" and rep["instruction"] == rec["instruction"]
+    assert rep["task"]["kind"] == "stack" and rep["task"]["object"].endswith(tuple("0123456789"))
+    assert {"memory", "query", "refinement", "navigation"} <= set(rep["timings_s"])
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+    with TammaRoomSim(seed=0, width=64, height=48) as sim:
+        sim.reset(rec["room_seed"])
+        gt = {o["name"]: o for o in sim.ground_truth_objects()}
+    refined = rep["perception"]["refined"]
+    for key, gt_name in (("object", rec["task"]["object"]), ("target", rec["task"]["target"])):
+        est = refined[rep["task"][key]]
+        assert "centre" in est, est
+        assert np.linalg.norm(np.asarray(est["centre"]) - gt[gt_name]["centre"]) < 0.02, (key, est)

@@ -75,6 +75,14 @@ def instruction(task: dict, specs: dict) -> str:
     raise ValueError(f"unknown task kind {kind!r}: use one of {TASK_KINDS}")
 
 
+def _jsonable(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return str(x)
+
+
 class TammaRoomEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
@@ -155,6 +163,11 @@ class TammaRoomEnv(gym.Env):
         rigs.publish(self.rig, "room_sim", self.sim)  # read only by policy.world=oracle (an upper bound)
         rigs.publish(self.rig, "policy_done", False)
         views = sim_scan(self.sim, n_views=self.scan_views, room_views=self.room_views) if self.scan_views else []
+        if self.noise:  # the scan is taken with the same D435-like wrist camera
+            from tamma_lerobot.sim.tamma_room.sensor_noise import noisy_depth
+
+            for v in views:
+                v.depth = noisy_depth(self.sim, v, self._rng).astype(np.float32)
         rigs.publish(self.rig, "scan", {"key": f"{self.layout}/{self.sim.episode_seed}", "views": views})
         return self._observation(), self._info(False)
 
@@ -209,7 +222,7 @@ class TammaRoomEnv(gym.Env):
         if policy_report:
             rec["policy"] = policy_report
         with open(self.episode_log, "a") as f:
-            f.write(json.dumps(rec, default=float) + "\n")
+            f.write(json.dumps(rec, default=_jsonable) + "\n")
 
     def render(self) -> np.ndarray:
         return self._last_rgb if self._last_rgb is not None else self.sim.render_wrist()["rgb"]

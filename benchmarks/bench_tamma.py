@@ -1,0 +1,153 @@
+"""TaMMa on the simulated room through LeRobot's own ``lerobot-eval``: success per task with and
+without depth completion (the paper's "Ours" / "Ours*"), the time of each stage, and moving while
+optimising against the sequential order.
+
+    python benchmarks/bench_tamma.py                       # 10 episodes per task, both variants
+    python benchmarks/bench_tamma.py --episodes 2 --tasks stack pick_place --variants ours
+
+Each run is ``lerobot-eval --policy.type=tamma --env.type=tamma_room --env.task=<task>`` with an
+``--env.episode_log`` whose lines carry the policy's stage report; results go to
+``runs/bench_tamma/results.jsonl`` and the ``bench_tamma`` section of docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from docsection import write_section
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+TASKS = ("pick_place", "stack", "pour", "tidy_up")
+PAPER = {"pick_place": (9, 8), "stack": (7, 5), "pour": (5, 3), "tidy_up": (7, 5)}  # (Ours, Ours*) out of 10
+BASELINES = {"HomeRobot": (5, 4, 1, 2), "F3RM": (5, 2, 0, 1)}
+VARIANTS = {"ours": ["--policy.depth_completion=shape_prior"], "ours_star": ["--policy.depth_completion=none"],
+            "sequential": ["--policy.depth_completion=shape_prior", "--policy.concurrent=false"],
+            "oracle": ["--policy.world=oracle"]}
+
+
+def run(task: str, variant: str, a, out: Path) -> list[dict]:
+    d = out / f"{task}_{variant}"
+    log = d / "episodes.jsonl"
+    if log.exists() and not a.force:
+        rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+        if len(rows) >= a.episodes:
+            return rows[: a.episodes]
+    if d.exists():
+        import shutil
+
+        shutil.rmtree(d)
+    d.mkdir(parents=True)
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    cmd = [BIN / "lerobot-eval", "--policy.type=tamma", "--env.type=tamma_room", f"--env.task={task}",
+           f"--env.width={a.width}", f"--env.height={a.height}", f"--env.scan_views={a.scan_views}",
+           "--env.room_views=0", f"--env.noise={str(a.noise).lower()}", f"--env.episode_log={log}",
+           f"--policy.refine_iters={a.refine_iters}", f"--policy.cache_dir={out / 'cache'}",
+           f"--eval.n_episodes={a.episodes}", "--eval.batch_size=1", "--eval.use_async_envs=false",
+           "--policy.device=cpu", f"--output_dir={d / 'eval'}", f"--seed={a.seed}", *VARIANTS[variant]]
+    t = time.perf_counter()
+    with open(d / "eval.log", "w") as f:
+        rc = subprocess.call([str(c) for c in cmd], stdout=f, stderr=subprocess.STDOUT, env=env, cwd=d)
+    if rc != 0:
+        raise SystemExit(f"lerobot-eval failed ({rc}) for {task}/{variant}; see {d / 'eval.log'}")
+    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+    info = json.loads((d / "eval" / "eval_info.json").read_text())
+    pc = info["per_group"]["tamma_room"]["pc_success"]
+    print(f"{task:10s} {variant:10s} {pc:5.1f}% of {len(rows)} in {time.perf_counter() - t:.0f} s", flush=True)
+    return rows
+
+
+def _median(xs):
+    xs = sorted(x for x in xs if x is not None)
+    return xs[len(xs) // 2] if xs else None
+
+
+def table(results: dict, a) -> str:
+    lines = ["## TaMMa in the simulated room (lerobot-eval --policy.type=tamma)", "",
+             f"`python benchmarks/bench_tamma.py --episodes {a.episodes}` on this 2-core CPU (shared), "
+             f"{a.width}x{a.height} wrist camera, {a.scan_views} scan views per table, refine_iters={a.refine_iters}, "
+             f"noise={'on' if a.noise else 'off'}, seeds {a.seed}.. (each episode a new randomised room and a "
+             "cross-table task). Success from the simulator's state; the paper's numbers are real-robot trials "
+             "out of 10.", "",
+             "| task | ours (with depth completion) | ours* (without) | oracle poses (upper bound) | paper ours / ours* | "
+             "HomeRobot | F3RM |", "|---|---|---|---|---|---|---|"]
+    for i, t in enumerate(TASKS):
+        def cell(v):
+            rows = results.get((t, v))
+            if not rows:
+                return "not run"
+            return f"{sum(r['success'] for r in rows)}/{len(rows)}"
+        lines.append(f"| {t} | {cell('ours')} | {cell('ours_star')} | {cell('oracle')} | {PAPER[t][0]}/10 / "
+                     f"{PAPER[t][1]}/10 | {BASELINES['HomeRobot'][i]}/10 | {BASELINES['F3RM'][i]}/10 |")
+    lines += ["", "Stage wall times (median s per episode, variant `ours`; query/navigation/refinement overlap when "
+              "moving while optimising):", "", "| task | memory (scan -> memory, cached) | query | refinement | "
+              "navigation | wait for refinement | planning | first base motion | execution start | sim s |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for t in TASKS:
+        rows = [r for r in results.get((t, "ours"), []) if r.get("policy")]
+        if not rows:
+            continue
+        g = lambda k: _median([r["policy"].get("timings_s", {}).get(k) for r in rows])  # noqa: E731
+        m = lambda k: _median([r["policy"].get("marks_s", {}).get(k) for r in rows])  # noqa: E731
+        f = lambda x: "-" if x is None else f"{x:.1f}"  # noqa: E731
+        lines.append(f"| {t} | {f(g('memory'))} | {f(g('query'))} | {f(g('refinement'))} | {f(g('navigation'))} | "
+                     f"{f(g('wait_refinement'))} | {f(g('planning'))} | {f(m('first_base_motion'))} | "
+                     f"{f(m('execution_start'))} | {f(_median([r.get('completion_time_s') for r in rows]))} |")
+    seq = [(t, results.get((t, "ours")), results.get((t, "sequential"))) for t in TASKS]
+    seq = [(t, c, s) for t, c, s in seq if c and s]
+    if seq:
+        lines += ["", "Moving while optimising vs sequential (median over the same seeds): time to first base motion "
+                  "and time to the start of execution (s, wall).", "",
+                  "| task | first motion, concurrent | first motion, sequential | execution start, concurrent | "
+                  "execution start, sequential | ratio |", "|---|---|---|---|---|---|"]
+        for t, c, s in seq:
+            mc = lambda rows, k: _median([r.get("policy", {}).get("marks_s", {}).get(k) for r in rows])  # noqa: E731
+            fc, fs = mc(c, "first_base_motion"), mc(s, "first_base_motion")
+            ec, es = mc(c, "execution_start"), mc(s, "execution_start")
+            ratio = f"{es / ec:.2f}x" if ec and es else "-"
+            lines.append(f"| {t} | {fc} | {fs} | {ec} | {es} | {ratio} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
+    ap.add_argument("--variants", nargs="+", default=["ours", "ours_star"], choices=list(VARIANTS))
+    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=100)
+    ap.add_argument("--width", type=int, default=160)
+    ap.add_argument("--height", type=int, default=120)
+    ap.add_argument("--scan-views", type=int, default=12)
+    ap.add_argument("--refine-iters", type=int, default=60)
+    ap.add_argument("--clean", dest="noise", action="store_false",
+                    help="no D435-like depth noise (default: noise on the scan and the wrist camera, as on the robot)")
+    ap.add_argument("--force", action="store_true")
+    ap.add_argument("--no-doc", action="store_true")
+    ap.add_argument("--out", default=str(REPO / "runs" / "bench_tamma"))
+    a = ap.parse_args()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = {}
+    for t in a.tasks:
+        for v in a.variants:
+            results[(t, v)] = run(t, v, a, out)
+    # earlier runs of the other tasks/variants stay in the table
+    for t in TASKS:
+        for v in VARIANTS:
+            log = out / f"{t}_{v}" / "episodes.jsonl"
+            if (t, v) not in results and log.exists():
+                results[(t, v)] = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+    text = table(results, a)
+    print(text)
+    if not a.no_doc:
+        write_section("bench_tamma", text)
+
+
+if __name__ == "__main__":
+    main()

@@ -129,12 +129,13 @@ def main() -> None:
                     help="no D435-like depth noise (default: noise on the scan and the wrist camera, as on the robot)")
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--no-doc", action="store_true")
+    ap.add_argument("--table-only", action="store_true", help="tabulate the runs already in --out, run nothing")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_tamma"))
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     results = {}
-    for t in a.tasks:
+    for t in a.tasks if not a.table_only else ():
         for v in a.variants:
             results[(t, v)] = run(t, v, a, out)
     # earlier runs of the other tasks/variants stay in the table

@@ -204,3 +204,36 @@ def test_lerobot_eval_runs_the_tamma_policy_on_perception_only(tmp_path):
         est = refined[rep["task"][key]]
         assert "centre" in est, est
         assert np.linalg.norm(np.asarray(est["centre"]) - gt[gt_name]["centre"]) < 0.02, (key, est)
+
+
+def test_perception_stage_resolves_instructions_and_records_a_rerun_view(tmp_path):
+    """Perception on a small scan: the instruction's phrases become perceived instances near their
+    true positions, unknown objects abort with the room's content listed, and the rerun recording
+    holds the memory, instances, tables, scan cameras and coarse positions."""
+    from tamma_lerobot.perception.views import sim_scan
+    from tamma_lerobot.policies.tamma.configuration_tamma import TammaConfig
+    from tamma_lerobot.policies.tamma.perceive import Perception
+    from tamma_lerobot.policies.tamma.pipeline import TaskAborted
+    from tamma_lerobot.robots.mobile_panda.backends import sim_base_map
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+    from tamma_lerobot.viz.rrd import summarize_rrd
+    from tamma_lerobot.viz.tamma_rerun import record_perception_rrd
+
+    with TammaRoomSim(seed=2, width=160, height=120) as sim:
+        sim.reset(2)
+        views = sim_scan(sim, n_views=8, room_views=0)
+        gt = {o["name"]: o for o in sim.ground_truth_objects()}
+        base_map = sim_base_map(sim)
+    p = Perception(TammaConfig(cache_dir=str(tmp_path / "cache")))
+    p.load_scan({"key": "t", "views": views})
+    world, task = p.coarse_world({"kind": "stack", "object": "red cube", "target": "yellow cube"}, base_map)
+    for key, name in (("object", "red_cube"), ("target", "yellow_cube")):
+        o = world.objects[task[key]]
+        assert o["category"] == "cube" and o["table"] == gt[name]["table"]
+        assert np.linalg.norm(np.asarray(o["centre"]) - gt[name]["centre"]) < 0.02
+    with pytest.raises(TaskAborted, match="purple"):
+        p.coarse_world({"kind": "stack", "object": "purple cube", "target": "yellow cube"}, base_map)
+    out = record_perception_rrd(tmp_path / "ep.rrd", p, world, task, {"instruction": "stack"})
+    ents = summarize_rrd(out)
+    assert {"/memory/gaussians", "/memory/instances", "/task/query"} <= set(ents), sorted(ents)
+    assert sum(e.startswith("/tables/") for e in ents) == 3 and sum(e.startswith("/scan/") for e in ents) == len(views)

@@ -50,6 +50,8 @@ class TammaConfig(PreTrainedConfig):
         scan_root: a scan recorded with ``--teleop.type=tamma_scanner`` (real robot); in the
             simulator the env provides the episode's scan.
         control_hz: the robot's control rate (one action per period).
+        rerun_dir: write each episode's perception (memory, instances, tables, scan cameras, coarse and
+            refined poses, imagined placement) to ``<rerun_dir>/<scan>.rrd`` for rerun.
         rig: the rig name the env/robot publishes the scan and base map on.
         verbose: log each stage.
     """
@@ -67,6 +69,7 @@ class TammaConfig(PreTrainedConfig):
     cache_dir: str = "~/.cache/tamma_lerobot/scene_memory"
     scan_root: str | None = None
     control_hz: float = 10.0
+    rerun_dir: str | None = None
     rig: str = "default"
     verbose: bool = False
 

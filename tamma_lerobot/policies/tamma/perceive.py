@@ -245,7 +245,9 @@ class Perception:
         from tamma_lerobot.perception import imagine as im
 
         try:
-            res = im.imagine_placement(self.memory, world, task, iters=int(self.cfg.imagine_iters))
+            w, _ = self.cfg.train_resolution
+            scale = min(1.0, w / max(v.intrinsics.width for v in self.memory.views))
+            res = im.imagine_placement(self.memory, world, task, iters=int(self.cfg.imagine_iters), train_scale=scale)
         except im.ImaginationError as err:
             report["imagination"] = {"error": str(err)}
             return None

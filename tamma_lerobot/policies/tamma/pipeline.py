@@ -114,10 +114,26 @@ def _episode(cfg, instruction: str, robot, timer: Timer, report: dict):
     timer.mark("execution_start")
     if perceive is not None:
         report["perception"] = perceive.report
+        if cfg.rerun_dir:
+            _record(cfg, perceive, world, task, report, runner)
     report["snapshot"](runner)
     with timer.stage("execution"):
         out = runner.run(task)
     return out, runner
+
+
+def _record(cfg, perceive, world, task, report, runner) -> None:
+    import logging
+    from pathlib import Path
+
+    from tamma_lerobot.viz.tamma_rerun import record_perception_rrd
+
+    key = str((rigs.get(cfg.rig, "scan") or {}).get("key", "scan")).replace("/", "_")
+    try:
+        report["rrd"] = str(record_perception_rrd(Path(cfg.rerun_dir).expanduser() / f"{key}.rrd", perceive, world,
+                                                  task, report, placement=runner.placement_override))
+    except Exception as err:  # noqa: BLE001 - a picture must never stop the robot
+        logging.getLogger(__name__).warning("rerun recording failed: %s", err)
 
 
 def _coarse_target(world: WorldModel, task: dict) -> np.ndarray:

@@ -323,7 +323,8 @@ def test_submitit_local_launcher_runs_a_sweep(dataset, tmp_path):
     sweep_dir = tmp_path / "sweep"
     proc = run([*EXP, "train", "-m", "hydra/launcher=local", "dataset.repo_id=local/tiny_pc",
                 f"dataset.root={dataset}", "policy.device=cpu", "steps=1", "batch_size=8", "num_workers=0",
-                "seed=0,1", f"hydra.sweep.dir={sweep_dir}"], tmp_path)
+                "seed=0,1", f"hydra.sweep.dir={sweep_dir}"], tmp_path,
+               env={"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})  # two jobs at once: torch threads would thrash 2 cores
     jobs = sorted((sweep_dir / ".submitit").glob("*/*_result.pkl"))
     assert len(jobs) == 2, proc.stdout[-2000:]
     for i in (0, 1):

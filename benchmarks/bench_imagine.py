@@ -50,7 +50,7 @@ from docsection import write_section  # noqa: E402
 
 from tamma_lerobot.perception import imagine as im  # noqa: E402
 from tamma_lerobot.perception.pointcloud import depth_to_points  # noqa: E402
-from tamma_lerobot.perception.pose import PoseError, estimate_pose  # noqa: E402
+from tamma_lerobot.perception.pose import estimate_pose  # noqa: E402
 from tamma_lerobot.perception.scene_memory import SceneMemory  # noqa: E402
 from tamma_lerobot.perception.tables import estimate_table  # noqa: E402
 from tamma_lerobot.perception.views import RGBDView, look_around_views  # noqa: E402

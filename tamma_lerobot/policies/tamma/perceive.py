@@ -19,29 +19,21 @@ poses -> imagined placement. Nothing here reads the simulator.
 from __future__ import annotations
 
 import logging
-import math
 import pickle
 from pathlib import Path
 
 import numpy as np
 
-from .runner import WorldModel, template_spec
+from tamma_lerobot.perception.templates import CATEGORIES as TEMPLATE_CATEGORIES
+from tamma_lerobot.sim.tamma_room.oracle import SMALL_CATEGORIES as SMALL
+
+from .runner import WorldModel, _T, template_spec
 
 logger = logging.getLogger(__name__)
-
-SMALL = ("cube", "sponge", "toy")
 
 
 def _obj_name(inst) -> str:
     return f"{inst.description.replace(' ', '_')}#{inst.id}"
-
-
-def _T(x, y, z, yaw=0.0) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[:3, 3] = (x, y, z)
-    return T
 
 
 class Perception:
@@ -126,7 +118,7 @@ class Perception:
         except QueryError as err:
             raise TaskAborted(str(err)) from err
         objs = {self.names[i.id]: self._object(i) for i in self.semantics.instances
-                if i.subscene in self.tables and i.category in _TEMPLATE_CATEGORIES}
+                if i.subscene in self.tables and i.category in TEMPLATE_CATEGORIES}
         task = {"kind": r["kind"]}
         if r["kind"] == "tidy_up":
             task.update(table=r["table"], into=self.names[r["into"].instance.id])
@@ -253,9 +245,6 @@ class Perception:
             return None
         report["imagination"] = {k: v for k, v in res.items() if k != "T_map_obj"}
         return {"object": task["object"], "target": task["target"], "T_map_obj": res["T_map_obj"]}
-
-
-_TEMPLATE_CATEGORIES = ("cup", "mug", "bottle", "plate", "bowl", "basket", "pot", "cube", "sponge", "toy")
 
 
 def _half(intr):

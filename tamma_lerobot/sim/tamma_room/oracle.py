@@ -43,7 +43,6 @@ from tamma_lerobot.planning.navigation import (
     NavigationError,
     WaypointFollower,
     choose_base_goal,
-    occupancy_from_points,
     plan_path,
     simplify_path,
 )

@@ -36,19 +36,9 @@ PALETTE: tuple[str, ...] = (
     "grey",
     "black",
 )
-#: Object categories of TaMMa's tabletop scenes (``toy`` has kinds: ``duck``, ``car``).
-CATEGORIES: tuple[str, ...] = (
-    "cup",
-    "mug",
-    "bottle",
-    "plate",
-    "bowl",
-    "basket",
-    "pot",
-    "cube",
-    "sponge",
-    "toy",
-)
+#: Object categories of TaMMa's tabletop scenes (``toy`` has kinds: ``duck``, ``car``): the
+#: categories that have pose templates.
+from tamma_lerobot.perception.templates import CATEGORIES  # noqa: E402
 #: Sub-kinds some categories carry in ``InstanceMask.kind`` / ``ObjectInstance.kind``.
 KINDS: dict[str, tuple[str, ...]] = {"toy": ("duck", "car")}
 #: Categories something can be put into (pick & place into, tidy-up into, pour into).

@@ -192,9 +192,9 @@ class Perception:
             o = world.objects.get(name)
             if o is None or o["table"] not in subscenes:
                 continue
-            pts = self.instance_cloud(o["instance"], o["table"])
             table = self.tables[o["table"]]
-            try:
+            try:  # an object the memory does not show well keeps its coarse pose
+                pts = self.instance_cloud(o["instance"], o["table"])
                 est = estimate_pose(pts, o["category"], plane=np.array([0.0, 0.0, 1.0, -table["height"]]))
             except PoseError as err:
                 poses[name] = {"error": str(err)}

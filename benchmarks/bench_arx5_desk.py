@@ -129,12 +129,14 @@ def write_doc(results: list[dict]) -> None:
     for r in results:
         ps, pt = PAPER[r["task"]]
         label = r["task"] + (" (demos with D435 noise)" if r.get("d435_demos") else "")
-        c, n = r.get("clean") or {"pc_success": float("nan"), "completion_s": None, "n_episodes": 0}, r.get("noisy") or {}
+        c, n = r.get("clean") or {}, r.get("noisy") or {}
+        clean = f"{c['pc_success']:.0f}%" if c else "not run"
+        trials = c.get("n_episodes") or n.get("n_episodes") or 0
         lines.append(
             f"| {label} | {r['demos']} ({r['demo_frames']}) | {r['steps']} x {r['batch_size']} | "
-            f"{r['train_s'] / 60:.1f} | {c['pc_success']:.0f}% | "
-            f"{(str(round(n['pc_success'])) + '%') if n else 'n/m'} | {c['completion_s'] if c['completion_s'] is not None else '-'} | "
-            f"{c['n_episodes']} | {ps}%, {pt} s | {r['machine']} |")
+            f"{r['train_s'] / 60:.1f} | {clean} | "
+            f"{(str(round(n['pc_success'])) + '%') if n else 'n/m'} | {c['completion_s'] if c.get('completion_s') is not None else '-'} | "
+            f"{trials} | {ps}%, {pt} s | {r['machine']} |")
     lines += ["", "The paper's numbers are a real ARX5 with human teleoperated demos (20/20/40/40 episodes, "
               "longer than our scripted ones); ours are a simulated desk with simple geometry, so the columns are "
               "beside each other for orientation, not as a like-for-like comparison."]

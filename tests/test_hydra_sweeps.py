@@ -325,14 +325,14 @@ def test_submitit_local_launcher_runs_a_sweep(dataset, tmp_path):
                 f"dataset.root={dataset}", "policy.device=cpu", "steps=1", "batch_size=8", "num_workers=0",
                 "seed=0,1", f"hydra.sweep.dir={sweep_dir}"], tmp_path,
                env={"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})  # two jobs at once: torch threads would thrash 2 cores
-    jobs = sorted((sweep_dir / ".submitit").glob("*/*_result.pkl"))
+    jobs = sorted((sweep_dir / ".submitit").glob("*_result.pkl"))
     assert len(jobs) == 2, proc.stdout[-2000:]
     for i in (0, 1):
         record = json.loads((sweep_dir / str(i) / "run.json").read_text())
         assert record["status"] == "done" and f"seed={i}" in record["overrides"]
         assert (sweep_dir / str(i) / CKPT / "model.safetensors").is_file()
     # each job logged to its own submitit files, not to the launching process
-    outs = (sweep_dir / ".submitit").glob("*/*_log.out")
+    outs = (sweep_dir / ".submitit").glob("*_log.out")
     logs = [p.read_text() + p.with_suffix(".err").read_text() for p in outs]
     assert len(logs) == 2 and all("End of training" in s for s in logs)
     text = (sweep_dir / "summary.md").read_text()

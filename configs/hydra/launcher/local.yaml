@@ -9,4 +9,6 @@ defaults:
 timeout_min: 120
 gpus_per_node: 0              # 0: CPU runs (CUDA_VISIBLE_DEVICES=""); 1: every run sees GPU 0
 tasks_per_node: 1
-submitit_folder: ${hydra.sweep.dir}/.submitit/%j
+# no %j here: submitit's local controller opens <folder>/<pid>_0_log.out before the submitting
+# process has created the per-pid folder (a race that failed CI); one flat folder has no race.
+submitit_folder: ${hydra.sweep.dir}/.submitit

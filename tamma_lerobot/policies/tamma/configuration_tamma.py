@@ -18,6 +18,7 @@ from lerobot.optim.optimizers import AdamWConfig
 WORLDS = ("perception", "oracle")
 SEGMENTERS = ("classical", "unet", "open_vocab")
 COMPLETERS = ("none", "classical", "shape_prior", "diffusion")
+POSE_SOURCES = ("views", "memory")
 
 
 @PreTrainedConfig.register_subclass("tamma")
@@ -40,6 +41,11 @@ class TammaConfig(PreTrainedConfig):
             and reflective objects), "classical" (morphological hole filling), "diffusion" (a local
             Marigold-style checkpoint in ``completion_weights``) or "none".
         refine_iters: Gaussian refinement iterations of the target's subscene (fine stage).
+        pose_source: where the fine pose's points come from. "views" (default): the subscene's
+            completed scan depth within each view's instance mask, with holes the completion left
+            filled from the refined memory's rendered depth; "memory": only the refined memory's
+            depth rendered at the scan views (the paper's wording; at 60-100 iterations on CPU its
+            depth is too soft for cube yaw: see docs/benchmarks.md, bench_tamma).
         imagine: estimate placement poses by editing the scene memory ("imagine before you do it");
             False places at the rule's pose computed from the destination's estimated pose.
         imagine_iters: fine-tune iterations of the edited subscene (paper: 150).
@@ -62,6 +68,7 @@ class TammaConfig(PreTrainedConfig):
     depth_completion: str = "shape_prior"
     completion_weights: str | None = None
     refine_iters: int = 100
+    pose_source: str = "views"
     imagine: bool = True
     imagine_iters: int = 150
     concurrent: bool = True
@@ -85,6 +92,8 @@ class TammaConfig(PreTrainedConfig):
             raise ValueError(f"policy.segmenter={self.segmenter!r}: use one of {SEGMENTERS}")
         if self.depth_completion not in COMPLETERS:
             raise ValueError(f"policy.depth_completion={self.depth_completion!r}: use one of {COMPLETERS}")
+        if self.pose_source not in POSE_SOURCES:
+            raise ValueError(f"policy.pose_source={self.pose_source!r}: use one of {POSE_SOURCES}")
         if self.refine_iters < 0 or self.imagine_iters < 0:
             raise ValueError("policy.refine_iters and policy.imagine_iters must be >= 0")
 

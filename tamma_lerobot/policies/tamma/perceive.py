@@ -10,8 +10,9 @@ poses -> imagined placement. Nothing here reads the simulator.
   its table (the coarse pose: no yaw beyond the instance's footprint axis).
 - ``refine``: the subscenes the task touches are completed (``policy.depth_completion`` on every scan
   view, mask-guided per instance) and refined (Gaussian optimisation on the completed views); then,
-  per object of the task, the depth rendered from the refined memory at that subscene's views, within
-  the instance's pixels, is fused into one cloud and the category-level pose and size are estimated
+  per object of the task, the completed depth of that subscene's views within the instance's masks
+  (holes filled from the refined memory's rendered depth; ``policy.pose_source="memory"``: the
+  rendered depth only) is fused into one cloud and the category-level pose and size are estimated
   from it (``perception.pose``, support plane = the table top).
 - ``imagine``: see ``perception.imagine``.
 """
@@ -208,25 +209,42 @@ class Perception:
                            "score": round(float(est.score), 3), "n_points": int(est.n_points)}
         self.report["refined"] = poses
 
-    def instance_cloud(self, instance_id: int, subscene: str, max_points: int = 4000) -> np.ndarray:
-        """Map points of one instance: the refined memory's median depth at the subscene's views,
-        within the pixels the memory attributes to the instance."""
+    def instance_cloud(self, instance_id: int, subscene: str, max_points: int = 4000,
+                       source: str | None = None) -> np.ndarray:
+        """Map points of one instance from the subscene's views.
+
+        ``source="views"``: each view's (completed) depth within the instance's segmentation mask;
+        where the mask still has no depth, the refined memory's median depth rendered at that view
+        fills it. ``source="memory"``: only the refined memory's median depth at the views, within
+        the pixels the memory attributes to the instance. Default: ``policy.pose_source``."""
         from tamma_lerobot.perception.pointcloud import depth_to_points
 
+        source = source or getattr(self.cfg, "pose_source", "views")
+        index = {id(v): k for k, v in enumerate(self.views)}  # the semantics' per-view images follow self.views
         pts = []
-        for v in self.memory.views_of(subscene):
-            r = self.memory.render(v.T_map_cam, v.intrinsics, subscenes=[subscene])
-            m = (r["instance"] == instance_id) & (r["depth_median"] > 0)
-            if m.sum() < 10:
-                continue
-            d = np.where(m, r["depth_median"], 0.0).astype(np.float32)
+        for k, v in enumerate(self.memory.views_of(subscene)):
+            if source == "views":
+                m = self.semantics.instance_images[index.get(id(v), k)] == instance_id
+                if m.sum() < 10:
+                    continue
+                d = np.where(m, v.depth, 0.0).astype(np.float32)
+                holes = m & ~(d > 0)
+                if holes.sum() > 0.1 * m.sum():
+                    r = self.memory.render(v.T_map_cam, v.intrinsics, subscenes=[subscene])
+                    d[holes] = r["depth_median"][holes]
+            else:
+                r = self.memory.render(v.T_map_cam, v.intrinsics, subscenes=[subscene])
+                m = (r["instance"] == instance_id) & (r["depth_median"] > 0)
+                if m.sum() < 10:
+                    continue
+                d = np.where(m, r["depth_median"], 0.0).astype(np.float32)
             p, ok = depth_to_points(d, v.intrinsics, depth_unit="m", T_base_cam=v.T_map_cam)
             pts.append(np.asarray(p)[np.asarray(ok)])
         if not pts:
             from tamma_lerobot.perception.pose import PoseError
 
-            raise PoseError(f"instance {self.names.get(instance_id, instance_id)} is not visible in the refined memory "
-                            f"of {subscene}")
+            raise PoseError(f"instance {self.names.get(instance_id, instance_id)} is not visible in the "
+                            f"{'scan views' if source == 'views' else 'refined memory'} of {subscene}")
         P = np.concatenate(pts)
         if len(P) > max_points:
             P = P[np.random.default_rng(0).choice(len(P), max_points, replace=False)]

@@ -113,12 +113,15 @@ class ObjectInstance:
 @dataclass
 class SceneSemantics:
     """Fused instances, one instance-id image per input view, the per-view segmentations and the
-    subscenes' aim points ``{name: {"centre": (x, y, z), "n_views": n}}``."""
+    subscenes' aim points ``{name: {"centre": (x, y, z), "n_views": n}}``. ``depth_fills``: the depth
+    that completion wrote into the views' depth-hole masks before fusion, ``(view index, flat pixel
+    indices, metres)`` (:func:`apply_depth_fills` puts it back into views loaded again)."""
 
     instances: list[ObjectInstance]
     instance_images: list[np.ndarray]
     segmentations: list[ViewSegmentation]
     subscenes: dict[str, dict]
+    depth_fills: list = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.instances)
@@ -264,6 +267,37 @@ def _fragments_of_one(tracks: list[_Track], hits, pts: np.ndarray, dist: float) 
     return True
 
 
+def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union_m: float = 0.16,
+                  max_container_m: float = 0.35, max_piece_union_m: float = 0.11, join_m: float = 0.015) -> bool:
+    """Two pieces of one object: they come within ``join_m`` and together are no wider than
+    ``max_piece_union_m``; or the smaller one's centre lies inside the bigger one's footprint and
+    together they are no wider than a small object (``max_union_m``), or no wider than the largest
+    container and the centre is inside the bigger one's convex xy hull. (Noisy depth splits a cup's near and far walls
+    into two instances; two real objects cannot stand with one's centre inside the other's footprint,
+    and the scan sees the room before anything is put into a container.)"""
+    import cv2
+
+    c = small.centres().mean(0)
+    lo, hi = np.minimum(small.lo, big.lo), np.maximum(small.hi, big.hi)
+    if (hi[:2] - lo[:2]).max() > 1.5 * max_container_m:
+        return False
+    _, (w, h), _ = cv2.minAreaRect(np.concatenate([small.centres(), big.centres()])[:, :2].astype(np.float32))
+    union = max(w, h)  # the union's footprint length (rotation-free)
+    # a small object's walls split apart (a cup's near and far side): closer than the segmenter's
+    # joining distance somewhere, and together no wider than a mug
+    if union <= max_piece_union_m and np.isfinite(big.near(small.centres(), join_m)).any():
+        return True
+    if (c[:2] < big.lo[:2] - margin_m).any() or (c[:2] > big.hi[:2] + margin_m).any():
+        return False
+    if union <= max_union_m:
+        return True
+    # a container's wall seen apart from the rest of it: inside its footprint's convex hull
+    if union > max_container_m:
+        return False
+    hull = cv2.convexHull(big.centres()[:, :2].astype(np.float32))
+    return cv2.pointPolygonTest(hull, (float(c[0]), float(c[1])), False) >= 0
+
+
 def _subsample(a: np.ndarray, n: int) -> np.ndarray:
     if len(a) <= n:
         return a
@@ -384,7 +418,7 @@ def fuse_views(
                 if (ta.lo > tb.hi + match_dist_m).any() or (tb.lo > ta.hi + match_dist_m).any():
                     continue
                 small, big = (ta, tb) if len(ta.centres()) <= len(tb.centres()) else (tb, ta)
-                if big.overlap(small.centres(), match_dist_m * 0.7) >= merge_overlap:
+                if big.overlap(small.centres(), match_dist_m * 0.7) >= merge_overlap or _inside_small(small, big):
                     _merge_into(ta, tb, assign)
                     tracks.pop(b)
                     merged = True
@@ -522,12 +556,57 @@ def _build_instance(
     )
 
 
-def build_semantics(views, segmenter=None, **fuse_kwargs) -> SceneSemantics:
+def build_semantics(views, segmenter=None, completer=None, **fuse_kwargs) -> SceneSemantics:
     """Segment every view (``segmenter``: a ``Segmenter``, a backend name, or None for the classical
-    one) and fuse the masks (``fuse_views``)."""
+    one), complete the depth of objects the camera did not see (``completer``: a depth completer,
+    see :func:`complete_depth_holes`; None: they stay without depth and fusion drops them) and fuse
+    the masks (``fuse_views``)."""
     from tamma_lerobot.perception.segmentation.base import get_segmenter
 
     if segmenter is None or isinstance(segmenter, str):
         segmenter = get_segmenter(segmenter or "classical")
     segs = segmenter.segment_views(views)
-    return fuse_views(views, segs, **fuse_kwargs)
+    fills = complete_depth_holes(views, segs, completer) if completer is not None else []
+    sem = fuse_views(views, segs, **fuse_kwargs)
+    sem.depth_fills = fills
+    return sem
+
+
+def complete_depth_holes(views, segmentations, completer) -> list:
+    """Fill the masks flagged ``meta["depth_hole"]`` (objects the camera returned no depth on: glass,
+    polished metal) in their views' depth with ``completer`` (``depth_completion``: the shape prior
+    fits the mask's category template standing on the support around it). Modifies ``view.depth``
+    in place, only inside those masks and only where it was missing; returns the fills
+    ``(view index, flat indices, metres)``. A completion that fails leaves the view as it was."""
+    import logging
+
+    fills = []
+    for vi, (view, seg) in enumerate(zip(views, segmentations, strict=True)):
+        for m in seg.masks:
+            if not m.meta.get("depth_hole"):
+                continue
+            d = np.asarray(view.depth, np.float32)
+            try:
+                new = completer.complete(d, rgb=view.rgb, mask=m.mask, intrinsics=view.intrinsics,
+                                         T_map_cam=view.T_map_cam, category=m.category)
+            except Exception as err:  # noqa: BLE001 - keep the measured depth
+                logging.getLogger(__name__).info("completing a %s depth hole in view %d failed: %s", m.category, vi, err)
+                continue
+            put = m.mask & ~(d > 0) & (np.asarray(new) > 0)
+            if not put.any():
+                continue
+            idx = np.flatnonzero(put.ravel())
+            vals = np.asarray(new, np.float32).ravel()[idx]
+            d = d.copy()
+            d.ravel()[idx] = vals
+            view.depth = d
+            fills.append((vi, idx.astype(np.int32), vals))
+    return fills
+
+
+def apply_depth_fills(views, fills) -> None:
+    """Write :attr:`SceneSemantics.depth_fills` back into the same views (a cached semantics)."""
+    for vi, idx, vals in fills or ():
+        d = np.asarray(views[vi].depth, np.float32).copy()
+        d.ravel()[idx] = vals
+        views[vi].depth = d

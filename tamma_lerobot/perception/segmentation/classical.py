@@ -23,8 +23,10 @@ Per view:
    re-classifies on the points fused over all views (``shape_category = True``).
 
 Approximations: objects that touch (gap < ~1.5 cm) come out as one cluster; the category prototypes
-are typical sizes of household objects (those of the simulated room's catalogue), not learned; a
-transparent or black object without depth returns is missed.
+are typical sizes of household objects (those of the simulated room's catalogue), not learned.
+5. Objects without depth returns (glass, polished metal): blobs of missing depth standing on a
+   support plane (:func:`depth_hole_objects`); their masks carry no depth until a depth completer
+   fills them (``build_semantics(completer=...)``).
 """
 
 from __future__ import annotations
@@ -135,6 +137,7 @@ PROTOTYPES: tuple[tuple[str, str | None, tuple[float, float, float], float, floa
     ("toy", "car", (0.100, 0.066, 0.053), 0.95, 0.0, 0.0),
 )
 SIZE_SIGMA = 0.22  # log-size tolerance of a prototype (~ +-25 %)
+ROUND = ("cup", "mug", "bottle", "plate", "bowl", "pot")  # round bodies: scored on a fitted circle when one fits
 
 
 def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[str, float]:
@@ -190,12 +193,17 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     # handle: points far outside a circle fitted (robustly) to the body, at mid height
     band = (hz > 0.15 * height) & (hz < 0.85 * height)
     q = p[band, :2] if band.sum() >= 10 else p[:, :2]
-    handle = 0.0
+    # a round body (most points on the circle) gives its diameter even when only an arc of it was
+    # seen; a handle only counts on a round body (a box's corners stick out of any circle)
+    handle, diameter = 0.0, 0.0
     circ = _fit_circle(q)
     if circ is not None:
         (ox, oy), r_fit = circ
         dist = np.hypot(q[:, 0] - ox, q[:, 1] - oy)
-        handle = float(np.clip((dist > r_fit + 0.01).mean() / 0.04, 0.0, 1.0))
+        on_circle = float((np.abs(dist - r_fit) < max(0.003, 0.04 * r_fit)).mean())
+        if on_circle >= 0.6 and 0.01 <= r_fit <= 0.2:
+            diameter = 2.0 * r_fit
+            handle = float(np.clip((dist > r_fit + 0.01).mean() / 0.04, 0.0, 1.0))
     return {
         "length": float(length),
         "width": float(width),
@@ -203,6 +211,7 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
         "fill": fill,
         "hollow": hollow,
         "handle": handle,
+        "diameter": diameter,
         "cx": float(cx),
         "cy": float(cy),
         "yaw": float(yaw),
@@ -235,13 +244,17 @@ def _fit_circle(xy: np.ndarray, iters: int = 3) -> tuple[tuple[float, float], fl
 def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | None]:
     """Scores over :data:`CATEGORIES` from :func:`shape_features` (prototype likelihoods: log-size
     distance, fill, hollowness, handle), and the best kind of the best category (``duck``/``car``)."""
-    L, W, H = (max(1e-3, feat[k]) for k in ("length", "width", "height"))
+    L0, W0, H = (max(1e-3, feat[k]) for k in ("length", "width", "height"))
+    dia = float(feat.get("diameter", 0.0))
     best_kind: dict[str, tuple[float, str | None]] = {}
     for cat, kind, (pl, pw, ph), pfill, phollow, phandle in PROTOTYPES:
+        L, W, fill = L0, W0, feat["fill"]
+        if cat in ROUND and dia > 0 and dia > W0:  # a partly seen round body: its fitted circle
+            L, W, fill = max(L0, dia) if cat == "mug" else dia, dia, pfill
         d2 = (
             (math.log(L / pl)) ** 2 + (math.log(W / pw)) ** 2 + 1.5 * (math.log(H / ph)) ** 2
         ) / SIZE_SIGMA**2
-        d2 += ((feat["fill"] - pfill) / 0.12) ** 2
+        d2 += ((fill - pfill) / 0.12) ** 2
         d2 += ((feat["hollow"] - phollow) / 0.45) ** 2
         d2 += ((feat["handle"] - phandle) / 0.5) ** 2
         lik = math.exp(-0.5 * d2)
@@ -417,7 +430,9 @@ class ClassicalSegmenter(Segmenter):
     ``min_support_z`` (lower horizontal planes, such as the floor, support nothing), ``eps_m`` /
     ``eps_px`` (cluster joining distance: at least ``eps_m``, or ``eps_px`` pixel spacings at that
     depth), ``min_pixels`` (smaller clusters are dropped; scaled to the image area of 320 x 240),
-    ``max_extent_m`` (wider clusters are furniture, not objects)."""
+    ``max_extent_m`` (wider clusters are furniture, not objects). ``depth_holes``: also return
+    objects that the depth camera does not see (glass, polished metal: :func:`depth_hole_objects`),
+    their masks flagged ``meta["depth_hole"]`` and without depth until a completer fills them."""
 
     name = "classical"
     shape_category = True
@@ -434,6 +449,7 @@ class ClassicalSegmenter(Segmenter):
         max_extent_m: float = 0.5,
         plane_inlier_m: float = 0.006,
         min_plane_pixels: int = 500,
+        depth_holes: bool = True,
     ):
         self.min_height_m = min_height_m
         self.max_height_m = max_height_m
@@ -445,6 +461,7 @@ class ClassicalSegmenter(Segmenter):
         self.max_extent_m = max_extent_m
         self.plane_inlier_m = plane_inlier_m
         self.min_plane_pixels = min_plane_pixels
+        self.depth_holes = depth_holes
 
     def segment(self, view) -> ViewSegmentation:
         t0 = time.perf_counter()
@@ -542,8 +559,113 @@ class ClassicalSegmenter(Segmenter):
                     {"backend": self.name, "border": border, "plane": pk, "shape": feat},
                 )
             )
+        if self.depth_holes:
+            taken = np.zeros((H, W), bool)
+            for m in out.masks:
+                taken |= m.mask
+            out.masks += depth_hole_objects(view, depth, planes, inliers, taken, min_px=min_px, backend=self.name)
         out.time_s = time.perf_counter() - t0
         return out
+
+
+def depth_hole_objects(view, depth, planes, inliers, taken, *, min_px: int = 10, hole_frac: float = 0.6,
+                       min_support_frac: float = 0.5, max_width_m: float = 0.2, max_height_m: float = 0.35,
+                       backend: str = "classical") -> list[InstanceMask]:
+    """Objects the depth camera does not see (glass, polished metal): blobs of missing depth that stand
+    on a support plane. A D435 returns almost no depth on a glass bottle, so point clusters miss it,
+    but the table around it is measured: a region where at least ``hole_frac`` of the pixels (5 px
+    window at 320 px width) have no depth, not touching the image's left, right or bottom border (the
+    top may cut the object), solid (at least 60 % of its convex hull: the edge holes around a measured
+    object form a ring), bordering other objects' masks for at most 30 % of its outline, whose
+    lower boundary is mostly (``min_support_frac``) inliers of one support plane, 3-20 cm wide and
+    3-35 cm tall.
+
+    Its size comes from the plane: the ray through the blob's lowest pixels meets the plane at the
+    object's front foot, which gives the distance; width and height follow from the blob's extent at
+    that distance. Category from those (a round footprint of that width: ``category_scores`` with the
+    fill of a circle), colour from its pixels. The mask has no depth: a completer
+    (``depth_completion.ShapePriorCompleter``) fills it before fusion (``build_semantics(completer=)``),
+    else fusion has no points for it and drops it (the paper's "Ours*" without completion)."""
+    H, W = depth.shape
+    k = max(3, int(round(5 * W / 320)) | 1)
+    invalid = (~(depth > 0)).astype(np.float32)
+    frac = cv2.blur(invalid, (k, k), borderType=cv2.BORDER_REPLICATE)
+    hole = (frac >= hole_frac) & ~cv2.dilate(taken.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(hole.astype(np.uint8), connectivity=8)
+    intr = view.intrinsics
+    T = np.asarray(view.T_map_cam, np.float64)
+    out = []
+    for c in range(1, n):
+        x0, y0, w, h, area = (int(v) for v in stats[c])
+        # the foot and both sides must be in view; the top may be cut off (a tall bottle seen from close)
+        if area < min_px or x0 <= 1 or x0 + w >= W - 1 or y0 + h >= H - 1:
+            continue
+        blob = lab == c
+        ys_b, xs_b = np.nonzero(blob)
+        hull = cv2.convexHull(np.stack([xs_b, ys_b], 1).astype(np.int32))
+        if area < 0.6 * max(1.0, cv2.contourArea(hull)):  # the edge holes around a measured object: a ring
+            continue
+        ring = cv2.dilate(blob.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~blob
+        if (ring & taken).sum() > 0.3 * ring.sum():  # missing depth on a part of a measured object
+            continue
+        # the boundary band just below the blob: one support plane's inliers
+        below = np.zeros_like(blob)
+        cols = np.flatnonzero(blob.any(0))
+        bottom = np.array([np.flatnonzero(blob[:, u]).max() for u in cols])
+        for u, b in zip(cols, bottom, strict=True):
+            below[min(H - 1, b + 1):min(H, b + 1 + max(2, k)), u] = True
+        if below.sum() < 3:
+            continue
+        fr = [float((m & below).sum()) / float(below.sum()) for m in inliers]
+        pk = int(np.argmax(fr))
+        if fr[pk] < min_support_frac:
+            continue
+        # the support continues on both sides of the blob's lower third (a stereo shadow has the nearer
+        # object that casts it on one side; a bowl's shadowed inside has its rim around it)
+        low = ys_b >= ys_b.max() - max(2, (ys_b.max() - ys_b.min()) // 3)
+        side_ok = []
+        for sgn in (-1, 1):
+            edge = {}
+            for y_, x_ in zip(ys_b[low], xs_b[low], strict=True):
+                edge[y_] = min(edge.get(y_, x_), x_) if sgn < 0 else max(edge.get(y_, x_), x_)
+            pts_side = [(y_, x_ + sgn * dx) for y_, x_ in edge.items() for dx in (1, 2, 3) if 0 <= x_ + sgn * dx < W]
+            side_ok.append(np.mean([inliers[pk][y_, x_] for y_, x_ in pts_side]) if pts_side else 0.0)
+        if min(side_ok) < 0.4:
+            continue
+        pl = planes[pk]
+        # the front foot: rays through the lowest blob pixels hit the plane
+        vs = bottom.astype(float) + 0.5
+        us = cols.astype(float)
+        rays = np.stack([(us - intr.cx) / intr.fx, (vs - intr.cy) / intr.fy, np.ones_like(us)], 1) @ T[:3, :3].T
+        o = T[:3, 3]
+        # plane z = a x + b y + c: (o + t r)_z = a (o + t r)_x + b (o + t r)_y + c
+        a, b_, c0 = pl.coeffs
+        num = a * o[0] + b_ * o[1] + c0 - o[2]
+        den = rays[:, 2] - a * rays[:, 0] - b_ * rays[:, 1]
+        ok = den < -1e-6
+        if not ok.any():
+            continue
+        t = num / den[ok]
+        feet = o + t[:, None] * rays[ok]
+        if not _inside_convex(pl.hull_xy, feet[:, :2]).mean() > 0.5:
+            continue
+        z_cam = float(np.median(t))  # ~ range along the optical axis to the foot
+        width = w * z_cam / intr.fx
+        height = h * z_cam / intr.fy * 1.15  # the blob's top edge is the object's top rim, seen a bit from above
+        if not (0.03 <= width <= max_width_m and 0.03 <= height <= max_height_m):
+            continue
+        foot = np.median(feet, 0)
+        away = foot[:2] - o[:2]
+        away /= max(1e-9, float(np.linalg.norm(away)))
+        cxy = foot[:2] + away * width / 2
+        feat = {"length": width, "width": width, "height": height, "fill": math.pi / 4, "hollow": 0.0,
+                "handle": 0.0, "cx": float(cxy[0]), "cy": float(cxy[1]), "yaw": 0.0, "n": float(area)}
+        cats, kind = category_scores(feat)
+        cs = colour_scores(np.asarray(view.rgb)[blob])
+        out.append(InstanceMask(blob, colour_name(cs), cs, argmax_key(cats), cats, 0.5, kind, pl.height,
+                                {"backend": backend, "border": False, "plane": pk, "shape": feat,
+                                 "depth_hole": True}))
+    return out
 
 
 def _inside_convex(hull_xy: np.ndarray, pts: np.ndarray) -> np.ndarray:

@@ -1,8 +1,9 @@
 """TaMMa's perception for one episode: scan -> scene memory + semantics -> coarse world -> refined
 poses -> imagined placement. Nothing here reads the simulator.
 
-- ``load_scan``: segment every scan view (``policy.segmenter``) and fuse the masks into instances
-  (``perception.semantics``); build or load the scene memory of the scan with those instance ids on
+- ``load_scan``: segment every scan view (``policy.segmenter``), complete the depth of the objects the
+  camera returned none on (glass: the classical segmenter's depth-hole masks, ``policy.depth_completion``)
+  and fuse the masks into instances (``perception.semantics``); build or load the scene memory of the scan with those instance ids on
   its Gaussians (``perception.scene_memory``, cached under ``policy.cache_dir`` by the scan's
   content); table tops from each subscene's points (``perception.tables``).
 - ``coarse_world``: the instruction's phrases resolved to instances (``perception.query``); every
@@ -31,6 +32,7 @@ from tamma_lerobot.sim.tamma_room.oracle import SMALL_CATEGORIES as SMALL
 from .runner import WorldModel, _T, template_spec
 
 logger = logging.getLogger(__name__)
+SEMANTICS_VERSION = 2  # bump when segmentation or fusion changes what a cached semantics would hold
 
 
 def _obj_name(inst) -> str:
@@ -52,7 +54,7 @@ class Perception:
     def load_scan(self, scan) -> None:
         from tamma_lerobot.perception.pointcloud import depth_to_points
         from tamma_lerobot.perception.scene_memory import SceneMemory, views_key
-        from tamma_lerobot.perception.semantics import build_semantics
+        from tamma_lerobot.perception.semantics import apply_depth_fills, build_semantics
         from tamma_lerobot.perception.tables import estimate_table
         from tamma_lerobot.perception.views import validate_views, views_from_dataset
 
@@ -65,16 +67,19 @@ class Perception:
         self.views = validate_views(list(views))
         cache = Path(self.cfg.cache_dir).expanduser()
         cache.mkdir(parents=True, exist_ok=True)
-        key = views_key(self.views, None, {"segmenter": self.cfg.segmenter, "weights": self.cfg.segmenter_weights})
+        key = views_key(self.views, None, {"segmenter": self.cfg.segmenter, "weights": self.cfg.segmenter_weights,
+                                           "completion": self.cfg.depth_completion, "version": SEMANTICS_VERSION})
         sem_path = cache / f"semantics_{key[:20]}.pkl"
         if sem_path.exists():
             self.semantics = pickle.loads(sem_path.read_bytes())
+            apply_depth_fills(self.views, getattr(self.semantics, "depth_fills", []))
             self.report["semantics_cached"] = True
         else:
             seg = self._segmenter()
-            self.semantics = build_semantics(self.views, seg, keep_segmentations=False)
+            self.semantics = build_semantics(self.views, seg, completer=self._completer(), keep_segmentations=False)
             sem_path.write_bytes(pickle.dumps(self.semantics))
             self.report["semantics_cached"] = False
+        self.report["depth_hole_fills"] = len(getattr(self.semantics, "depth_fills", []))
         self.names = {i.id: _obj_name(i) for i in self.semantics.instances}
         self.memory = SceneMemory.build_or_load(self.views, cache, labels=self.semantics.instance_images,
                                                 instance_names=self.names)
@@ -151,13 +156,19 @@ class Perception:
             names += [n for n, o in world.objects.items() if o["table"] == task["table"] and o["category"] in SMALL]
         return list(dict.fromkeys(names))
 
-    def _complete_views(self, subscene: str) -> None:
+    def _completer(self):
+        """The configured depth completer (None for ``depth_completion="none"``)."""
         if self.cfg.depth_completion == "none":
-            return
+            return None
         from tamma_lerobot.perception.depth_completion import make_completer
 
         kw = {"weights_dir": self.cfg.completion_weights} if self.cfg.depth_completion == "diffusion" else {}
-        completer = make_completer(self.cfg.depth_completion, **kw)
+        return make_completer(self.cfg.depth_completion, **kw)
+
+    def _complete_views(self, subscene: str) -> None:
+        completer = self._completer()
+        if completer is None:
+            return
         insts = {i.id: i for i in self.semantics.instances}
         index = {id(v): i for i, v in enumerate(self.views)}  # the semantics' per-view images follow self.views
         for k, v in enumerate(self.memory.views):

@@ -1,0 +1,174 @@
+"""Perception under the simulated D435's noise: glass objects found as depth holes and completed
+before fusion, fragments of one object merged, round bodies scored on their fitted circle, and fine
+poses from the completed scan views. Checked against the simulator's ground truth (segmentation
+buffer and object poses); the simulator's labels are never given to the code under test."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tamma_lerobot.perception.segmentation.classical import ClassicalSegmenter, category_scores, shape_features
+from tamma_lerobot.perception.semantics import _inside_small, _Track, build_semantics
+
+
+@pytest.fixture(scope="module")
+def pour_room():
+    """Seed 101's pour room with D435 noise, 12 views per table at 160x120 (as bench_tamma)."""
+    from tamma_lerobot import rig as rigs
+    from tamma_lerobot.envs.tamma_room import TammaRoomEnv
+
+    env = TammaRoomEnv(task="pour", width=160, height=120, scan_views=12, room_views=0, noise=True,
+                       rig="test_noisy_perception")
+    env.reset(seed=101)
+    views = rigs.get("test_noisy_perception", "scan")["views"]
+    yield env, views
+    env.close()
+
+
+def _gt_labels(sim, view):
+    sg = sim.segmentation(view.T_map_cam)
+    return sg["labels"], sg["label_names"]
+
+
+def test_the_glass_bottle_is_found_as_a_depth_hole_and_nothing_else_is(pour_room):
+    env, views = pour_room
+    seg = ClassicalSegmenter()
+    hits, false = 0, []
+    for v in views:
+        lab, names = _gt_labels(env.sim, v)
+        bottle = lab == names.index("bottle")
+        assert (v.depth[bottle] > 0).mean() < 0.1 if bottle.sum() > 30 else True  # the noise hides the glass
+        for m in seg.segment(v).masks:
+            if not m.meta.get("depth_hole"):
+                continue
+            on_bottle = (m.mask & bottle).sum() / m.n_pixels
+            if on_bottle >= 0.5:
+                hits += 1
+                assert m.category == "bottle", (v.name, m.category, m.meta["shape"])
+            else:
+                ids, cnt = np.unique(lab[m.mask], return_counts=True)
+                objects = {names[i]: int(c) for i, c in zip(ids, cnt, strict=True) if names[i] in env.sim.object_specs}
+                if sum(objects.values()) > 0.5 * m.n_pixels:
+                    false.append((v.name, objects))
+    assert hits >= 2, "the bottle was not found as a depth hole in two views"
+    assert not false, f"depth holes on measured objects: {false}"
+    # off: no depth-hole masks at all
+    assert not any(m.meta.get("depth_hole") for v in views for m in ClassicalSegmenter(depth_holes=False).segment(v).masks)
+
+
+def test_completion_before_fusion_makes_the_bottle_an_instance_and_without_it_there_is_none(pour_room):
+    from tamma_lerobot.perception.depth_completion import make_completer
+
+    env, views = pour_room
+    gt = next(o for o in env.sim.ground_truth_objects() if o["name"] == "bottle")
+    raw = [v.depth.copy() for v in views]
+    try:
+        sem = build_semantics(views, "classical", completer=make_completer("shape_prior"), keep_segmentations=False)
+        filled = [k for k, v in enumerate(views) if not np.array_equal(v.depth, raw[k])]
+        near = [i for i in sem.instances if np.linalg.norm(i.centre[:2] - gt["centre"][:2]) < 0.03]
+        assert len(near) == 1 and near[0].category == "bottle", [i.label() for i in near]
+        assert filled and {vi for vi, _, _ in sem.depth_fills} == set(filled)
+        # fills only where depth was missing, and they are near the bottle's surface
+        for vi, idx, vals in sem.depth_fills:
+            assert (raw[vi].ravel()[idx] <= 0).all() and np.isfinite(vals).all() and (vals > 0.1).all()
+    finally:
+        for v, d in zip(views, raw, strict=True):
+            v.depth = d
+    sem0 = build_semantics(views, "classical", completer=None, keep_segmentations=False)
+    assert not [i for i in sem0.instances if np.linalg.norm(i.centre[:2] - gt["centre"][:2]) < 0.05]
+    assert not sem0.depth_fills
+
+
+def _track(points):
+    t = _Track(0.004)
+    t.add(0, 0, np.asarray(points, float), np.zeros((len(points), 3)))
+    return t
+
+
+def _arc(cx, cy, r, a0, a1, z0=0.75, h=0.09, n=400, seed=0):
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(a0, a1, n)
+    return np.c_[cx + r * np.cos(a), cy + r * np.sin(a), z0 + rng.uniform(0, h, n)]
+
+
+def _box(cx, cy, sx, sy, sz, z0=0.75, n=600, seed=0):
+    rng = np.random.default_rng(seed)
+    return np.c_[cx + rng.uniform(-sx / 2, sx / 2, n), cy + rng.uniform(-sy / 2, sy / 2, n), z0 + rng.uniform(0, sz, n)]
+
+
+def test_fragments_of_one_object_merge_and_neighbours_do_not():
+    # a cup's two halves, split where noise broke its rim (~1 cm gaps): one object
+    near, far = _track(_arc(0, 0, 0.036, -2.9, -0.15)), _track(_arc(0, 0, 0.036, 0.15, 2.9, seed=1))
+    assert _inside_small(near, far) and _inside_small(far, near)
+    # two cubes 2 cm apart (the simulator's smallest gap): two objects
+    a, b = _track(_box(0, 0, 0.045, 0.045, 0.045)), _track(_box(0.065, 0, 0.045, 0.045, 0.045, seed=1))
+    assert not _inside_small(a, b) and not _inside_small(b, a)
+    # a basket's wall seen apart from the rest of it, rotated 40 deg: inside the basket's hull
+    c, s = math.cos(0.7), math.sin(0.7)
+    R = np.array([[c, -s], [s, c]])
+    body = _box(0, 0, 0.30, 0.22, 0.12)
+    wall = _box(0.12, 0, 0.02, 0.2, 0.12, seed=2)
+    body[:, :2], wall[:, :2] = body[:, :2] @ R.T, wall[:, :2] @ R.T
+    assert _inside_small(_track(wall), _track(body))
+    # a cube standing 5 cm beside that basket: not a piece of it
+    cube = _box(0.0, 0.0, 0.045, 0.045, 0.045, seed=3)
+    cube[:, :2] += (np.array([0.15 + 0.05 + 0.0225, 0.0]) @ R.T)
+    assert not _inside_small(_track(cube), _track(body))
+
+
+def test_a_cup_seen_from_one_side_is_scored_on_its_fitted_circle():
+    arc = _arc(0.3, -0.2, 0.036, -2.2, -0.9)  # 75 deg of its wall: a thin crescent in xy
+    f = shape_features(arc, 0.75)
+    assert f["width"] < 0.03 and abs(f["diameter"] - 0.072) < 0.004
+    scores, _ = category_scores(f)
+    assert max(scores, key=scores.get) in ("cup", "mug"), scores
+    # without the circle the crescent's box is a cube's
+    scores_box, _ = category_scores({**f, "diameter": 0.0})
+    assert scores_box["cup"] < scores["cup"]
+    # a box's corners are not a handle, and a box has no fitted diameter
+    fb = shape_features(_box(0, 0, 0.30, 0.22, 0.12, n=3000), 0.75)
+    assert fb["handle"] == 0.0 and fb["diameter"] == 0.0
+
+
+def test_fine_cube_poses_from_the_completed_views_under_noise():
+    """Stack seed 100 with noise: both cubes' yaw within 5 deg (mod 90) and centre within 6 mm from the
+    scan views (no refinement needed for that source); the memory-only source is worse on the same scan."""
+    from tamma_lerobot import rig as rigs
+    from tamma_lerobot.envs.tamma_room import TammaRoomEnv
+    from tamma_lerobot.perception.pose import estimate_pose
+    from tamma_lerobot.perception.query import parse_instruction
+    from tamma_lerobot.policies.tamma.configuration_tamma import TammaConfig
+    from tamma_lerobot.policies.tamma.perceive import Perception
+
+    env = TammaRoomEnv(task="stack", width=160, height=120, scan_views=12, room_views=0, noise=True, rig="test_pose_src")
+    try:
+        _, info = env.reset(seed=100)
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as cache:
+            cfg = TammaConfig(refine_iters=0, imagine=False, cache_dir=cache)
+            p = Perception(cfg)
+            p.load_scan(rigs.get("test_pose_src", "scan"))
+            world, task = p.coarse_world(parse_instruction(info["instruction"]), rigs.get("test_pose_src", "base_map"))
+            p.refine(world, task, p.task_subscenes(world, task))
+            gt = {o["name"]: o for o in env.sim.ground_truth_objects()}
+            for key in ("object", "target"):
+                o = world.objects[task[key]]
+                g = min(gt.values(), key=lambda q: np.linalg.norm(q["centre"][:2] - o["centre"][:2]))
+                assert g["category"] == "cube" and o["estimated"] == "refined"
+                yaw = lambda T: math.degrees(math.atan2(T[1, 0], T[0, 0]))  # noqa: E731
+                dy = (yaw(o["T_map_obj"]) - yaw(g["T_map_obj"])) % 90
+                assert min(dy, 90 - dy) < 5.0, (task[key], dy)
+                assert np.linalg.norm(o["centre"][:2] - g["centre"][:2]) < 0.006
+            # the memory-only source on the same (unrefined) memory: the blue cube's cloud differs
+            o = world.objects[task["object"]]
+            pts_v = p.instance_cloud(o["instance"], o["table"], source="views")
+            pts_m = p.instance_cloud(o["instance"], o["table"], source="memory")
+            plane = np.array([0, 0, 1.0, -p.tables[o["table"]]["height"]])
+            e_v, e_m = estimate_pose(pts_v, "cube", plane=plane), estimate_pose(pts_m, "cube", plane=plane)
+            assert e_v.score >= e_m.score - 1e-6
+    finally:
+        env.close()

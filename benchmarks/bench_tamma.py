@@ -3,6 +3,7 @@ without depth completion (the paper's "Ours" / "Ours*"), the time of each stage,
 optimising against the sequential order.
 
     python benchmarks/bench_tamma.py                       # 10 episodes per task, both variants
+    python benchmarks/bench_tamma.py --tasks long --episodes 3   # the four-subscene long task
     python benchmarks/bench_tamma.py --episodes 2 --tasks stack pick_place --variants ours
 
 Each run is ``lerobot-eval --policy.type=tamma --env.type=tamma_room --env.task=<task>`` with an
@@ -24,9 +25,9 @@ from docsection import write_section
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-TASKS = ("pick_place", "stack", "pour", "tidy_up")
+TASKS = ("pick_place", "stack", "pour", "tidy_up", "long")  # long: the four-subscene task (paper's appendix B)
 PAPER = {"pick_place": (9, 8), "stack": (7, 5), "pour": (5, 3), "tidy_up": (7, 5)}  # (Ours, Ours*) out of 10
-BASELINES = {"HomeRobot": (5, 4, 1, 2), "F3RM": (5, 2, 0, 1)}
+BASELINES = {"HomeRobot": (5, 4, 1, 2), "F3RM": (5, 2, 0, 1)}  # the paper's Table 2; none for the long task
 VARIANTS = {"ours": ["--policy.depth_completion=shape_prior"], "ours_star": ["--policy.depth_completion=none"],
             "sequential": ["--policy.depth_completion=shape_prior", "--policy.concurrent=false"],
             "oracle": ["--policy.world=oracle"]}
@@ -83,6 +84,10 @@ def table(results: dict, a) -> str:
             if not rows:
                 return "not run"
             return f"{sum(r['success'] for r in rows)}/{len(rows)}"
+        if t not in PAPER:  # the long task: the paper shows it run, with no success rate
+            lines.append(f"| {t} (four subscenes) | {cell('ours')} | {cell('ours_star')} | {cell('oracle')} | "
+                         "demonstrated, no rate | - | - |")
+            continue
         lines.append(f"| {t} | {cell('ours')} | {cell('ours_star')} | {cell('oracle')} | {PAPER[t][0]}/10 / "
                      f"{PAPER[t][1]}/10 | {BASELINES['HomeRobot'][i]}/10 | {BASELINES['F3RM'][i]}/10 |")
     lines += ["", "Stage wall times (median s per episode, variant `ours`; query/navigation/refinement overlap when "
@@ -132,7 +137,7 @@ def main() -> None:
     ap.add_argument("--table-only", action="store_true", help="tabulate the runs already in --out, run nothing")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_tamma"))
     a = ap.parse_args()
-    out = Path(a.out)
+    out = Path(a.out).resolve()  # lerobot-eval runs in each task's directory: every path it gets is absolute
     out.mkdir(parents=True, exist_ok=True)
     results = {}
     for t in a.tasks if not a.table_only else ():

@@ -82,9 +82,9 @@ def test_completion_before_fusion_makes_the_bottle_an_instance_and_without_it_th
     assert not sem0.depth_fills
 
 
-def _track(points):
+def _track(points, rgb=(200, 30, 30)):
     t = _Track(0.004)
-    t.add(0, 0, np.asarray(points, float), np.zeros((len(points), 3)))
+    t.add(0, 0, np.asarray(points, float), np.tile(np.asarray(rgb, float), (len(points), 1)))
     return t
 
 
@@ -103,6 +103,8 @@ def test_fragments_of_one_object_merge_and_neighbours_do_not():
     # a cup's two halves, split where noise broke its rim (~1 cm gaps): one object
     near, far = _track(_arc(0, 0, 0.036, -2.9, -0.15)), _track(_arc(0, 0, 0.036, 0.15, 2.9, seed=1))
     assert _inside_small(near, far) and _inside_small(far, near)
+    # ... unless they have different colours: then they are two objects
+    assert not _inside_small(_track(_arc(0, 0, 0.036, -2.9, -0.15), rgb=(30, 30, 200)), far)
     # two cubes 2 cm apart (the simulator's smallest gap): two objects
     a, b = _track(_box(0, 0, 0.045, 0.045, 0.045)), _track(_box(0.065, 0, 0.045, 0.045, 0.045, seed=1))
     assert not _inside_small(a, b) and not _inside_small(b, a)

@@ -262,3 +262,19 @@ def test_build_semantics_with_a_backend_name_and_few_views(room):
     assert set(scene.subscenes) == {"table_2"}
     with pytest.raises(ValueError, match="one per view"):
         fuse_views(views, room["segs"][:2])
+
+
+def test_parse_the_long_task_and_discard():
+    """The paper's long task (appendix B) parses into its three steps; 'discard' goes to the basket."""
+    t = parse_instruction("Pour the water from the shelf bottle into the pot, discard the bottle, and place the "
+                          "cleaning sponge in the pot.")
+    assert t == {"kind": "long", "steps": [
+        {"kind": "pour", "object": "shelf bottle", "target": "pot"},
+        {"kind": "pick_place", "object": "bottle", "target": "basket"},
+        {"kind": "pick_place", "object": "cleaning sponge", "target": "pot"}]}
+    assert parse_instruction("Discard the red cup into the brown basket") == {
+        "kind": "pick_place", "object": "red cup", "target": "brown basket"}
+    two = parse_instruction("Move the red cup to the plate, then stack the blue cube onto the green cube")
+    assert [s["kind"] for s in two["steps"]] == ["pick_place", "stack"]
+    with pytest.raises(InstructionError, match="Discard the"):
+        parse_instruction("Pour the water into the pot, juggle the cubes")

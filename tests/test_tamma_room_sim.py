@@ -432,3 +432,61 @@ def test_ground_truth_and_collision_world(sims):
     seg = sim.segmentation()
     assert seg["labels"].shape == (H, W) and seg["labels"].min() >= 0
     assert seg["label_names"][0] == "none" and "robot" in seg["label_names"]
+
+
+def test_the_long_task_env_and_its_instruction():
+    """env.task=long runs in the four-subscene room; its sentence parses back into its three steps on
+    the objects the task names; a three-table room is refused with the fix."""
+    from tamma_lerobot.envs.tamma_room import TammaRoomEnv, TammaRoomEnvConfig, describe
+    from tamma_lerobot.perception.query import parse_instruction
+
+    assert TammaRoomEnvConfig(task="long").layout == "four_subscenes"
+    assert TammaRoomEnvConfig(task="pour").layout == "three_tables"
+    with pytest.raises(ValueError, match="four_subscenes"):
+        TammaRoomEnvConfig(task="long", layout="three_tables")
+    env = TammaRoomEnv(task="long", width=64, height=48, scan_views=0, room_views=0, rig="test_long")
+    try:
+        _, info = env.reset(seed=0)
+        steps = env.task["steps"]
+        assert [s["kind"] for s in steps] == ["pour", "pick_place", "pick_place"]
+        parsed = parse_instruction(info["instruction"])["steps"]
+        specs = env.sim.object_specs
+        for st, p in zip(steps, parsed, strict=True):
+            assert p["kind"] == st["kind"]
+            assert p["object"].startswith(describe(specs[st["object"]])) and p["target"] == describe(specs[st["target"]])
+        assert env._max_episode_steps == 9000
+    finally:
+        env.close()
+
+
+def test_a_long_task_stops_at_the_failing_step_and_names_it():
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+    from tamma_lerobot.sim.tamma_room.oracle import OracleTaskRunner
+
+    sim = TammaRoomSim(layout="four_subscenes", seed=0, width=64, height=48)
+    try:
+        out = OracleTaskRunner(sim).run({"kind": "long", "steps": [
+            {"kind": "pick_place", "object": "no_such_thing", "target": "basket"},
+            {"kind": "pick_place", "object": "sponge", "target": "pot"}]})
+        assert not out["success"] and out["stage"] == "step1/pick" and "no_such_thing" in out["message"]
+        assert out["steps"] == []
+    finally:
+        sim.close()
+
+
+@pytest.mark.slow
+def test_the_oracle_does_the_long_task():
+    """Upper bound of the long task on ground-truth poses (seed 0: ~80 s on 2 cores)."""
+    import numpy as np
+
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+    from tamma_lerobot.sim.tamma_room.oracle import OracleTaskRunner, sample_tasks, task_success
+
+    sim = TammaRoomSim(layout="four_subscenes", seed=0, width=160, height=120)
+    try:
+        task = sample_tasks(sim, np.random.default_rng(0), "long")[0]
+        out = OracleTaskRunner(sim).run(task)
+        assert out["success"] and task_success(sim, task), out
+        assert [s["success"] for s in out["steps"]] == [True, True, True]
+    finally:
+        sim.close()

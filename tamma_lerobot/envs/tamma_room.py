@@ -49,9 +49,19 @@ ACTION_DIM = 10  # q targets (7), gripper (1), base v, w (2)
 OBS_WRIST = "observation.images.wrist"
 OBS_DEPTH = "observation.wrist_depth"
 OBS_POSE = "observation.wrist_pose"
-TASK_KINDS = ("pick_place", "stack", "pour", "tidy_up")
+TASK_KINDS = ("pick_place", "stack", "pour", "tidy_up", "long")  # long: the paper's four-subscene task
 # simulated seconds per episode (the oracle needs 30-115 s for one object, up to 250 s for a tidy-up)
-TASK_SECONDS = {"pick_place": 240, "stack": 240, "pour": 300, "tidy_up": 600}
+TASK_SECONDS = {"pick_place": 240, "stack": 240, "pour": 300, "tidy_up": 600, "long": 900}
+
+
+def resolve_layout(task: str, layout: str | None) -> str:
+    """The room for a task: ``four_subscenes`` for the long task, else ``three_tables`` unless named."""
+    if layout is None:
+        return "four_subscenes" if task == "long" else "three_tables"
+    if task == "long" and layout != "four_subscenes":
+        raise ValueError(f"env.task=long is the four-subscene task (shelf, sink, two tables), not {layout!r}: "
+                         "use --env.layout=four_subscenes or leave env.layout out")
+    return layout
 
 
 def describe(spec) -> str:
@@ -71,6 +81,12 @@ def instruction(task: dict, specs: dict) -> str:
         return f"Pour the liquid in the {describe(specs[task['object']])} into the {describe(specs[task['target']])}"
     if kind == "tidy_up":
         return f"Tidy up {task['table']} with the {describe(specs[task.get('into', 'basket')])}"
+    if kind == "long":  # the paper's sentence, with the objects named as a user would
+        pour, discard, place = task["steps"]
+        d = {k: describe(specs[n]) for k, n in (("bottle", pour["object"]), ("pot", pour["target"]),
+                                                  ("bin", discard["target"]), ("sponge", place["object"]))}
+        return (f"Pour the water from the {d['bottle']} on the shelf into the {d['pot']}, discard the {d['bottle']} "
+                f"into the {d['bin']}, and place the {d['sponge']} in the {d['pot']}")
     raise ValueError(f"unknown task kind {kind!r}: use one of {TASK_KINDS}")
 
 
@@ -85,7 +101,7 @@ def _jsonable(x):
 class TammaRoomEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, task: str = "pick_place", layout: str = "three_tables", width: int = 320, height: int = 240,
+    def __init__(self, task: str = "pick_place", layout: str | None = None, width: int = 320, height: int = 240,
                  control_hz: float = 10.0, episode_length: int | None = None, noise: bool = False,
                  scan_views: int = 20, room_views: int = 3, rig: str = "default", episode_log: str | None = None,
                  max_relative_target: float | None = 0.2, max_tcp_speed_mps: float | None = 0.2):
@@ -95,6 +111,7 @@ class TammaRoomEnv(gym.Env):
         super().__init__()
         if task not in TASK_KINDS:
             raise ValueError(f"env.task={task!r}: use one of {TASK_KINDS}")
+        layout = resolve_layout(task, layout)
         self.task_kind, self.layout = task, layout
         self.sim = TammaRoomSim(layout=layout, seed=0, width=width, height=height, control_hz=control_hz)
         self._max_episode_steps = int(episode_length or TASK_SECONDS[task] * control_hz)
@@ -233,12 +250,13 @@ class TammaRoomEnv(gym.Env):
 @EnvConfig.register_subclass("tamma_room")
 @dataclass
 class TammaRoomEnvConfig(EnvConfig):
-    """TaMMa's simulated room: ``task`` in pick_place, stack, pour, tidy_up; ``layout`` three_tables
-    (or four_subscenes); ``noise`` turns on the D435-like depth noise of the wrist camera;
+    """TaMMa's simulated room: ``task`` in pick_place, stack, pour, tidy_up, or long (the paper's
+    four-subscene task: pour the shelf bottle into the pot, discard the bottle into the basket, put the
+    sponge into the pot); ``layout`` three_tables (or four_subscenes; the long task's default); ``noise`` turns on the D435-like depth noise of the wrist camera;
     ``scan_views`` per subscene for the episode's scan."""
 
     task: str = "pick_place"
-    layout: str = "three_tables"
+    layout: str | None = None  # None: four_subscenes for task=long, else three_tables
     fps: int = 10
     episode_length: int | None = None
     width: int = 320
@@ -256,6 +274,7 @@ class TammaRoomEnvConfig(EnvConfig):
     def __post_init__(self):
         if self.task not in TASK_KINDS:
             raise ValueError(f"env.task={self.task!r}: use one of {TASK_KINDS}")
+        self.layout = resolve_layout(self.task, self.layout)
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),

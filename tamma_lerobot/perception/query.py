@@ -395,6 +395,7 @@ INSTRUCTION_FORMS = (
     "Stack the [A] onto the [B]",
     "Pour the liquid in the [A] into the [B]",
     "Tidy up the table with [A]",
+    "Discard the [A] (into the [B])",
 )
 _P = r"(?P<{}>.+?)"
 _FORMS = [
@@ -446,6 +447,16 @@ _FORMS = [
         ),
     ),
     (
+        "pick_place",  # "discard the A" (into the B; by default into the basket: the robot's bin)
+        re.compile(
+            r"^(?:discard|throw\s+away|throw\s+out|dispose\s+of|bin)\s+"
+            + _P.format("a")
+            + r"(?:\s+(?:into|in|inside|to)\s+"
+            + _P.format("b")
+            + r")?$"
+        ),
+    ),
+    (
         "tidy_up",
         re.compile(
             r"^(?:tidy|clean|clear)(?:\s+up)?\s+"
@@ -456,6 +467,10 @@ _FORMS = [
         ),
     ),
 ]
+
+
+# clauses of a long instruction: ", ", ", and ", ", then ", "; ", " and then ", " then "
+_CLAUSE_SPLIT = re.compile(r"\s*(?:,\s*(?:and\s+)?(?:then\s+)?|;\s*|\s+and\s+then\s+|\s+then\s+)")
 
 
 def _clean_phrase(p: str) -> str:
@@ -475,9 +490,17 @@ def parse_instruction(text: str) -> dict:
       table_1 with the basket").
 
     The phrases are kept as text (articles dropped); ``resolve_instruction`` maps them to instances.
-    Raises :class:`InstructionError` (one line, naming the four forms) for anything else."""
+    - ``{"kind": "pick_place", "object": A, "target": B or "basket"}`` (Discard the A (into the B))
+    - ``{"kind": "long", "steps": [...]}``: several clauses joined by ", ", ", and ", "; " or "then",
+      each in one of the forms ("Pour the water from the bottle into the pot, discard the bottle,
+      and place the sponge in the pot").
+
+    Raises :class:`InstructionError` (one line, naming the forms) for anything else."""
     s = re.sub(r"\s+", " ", str(text).strip().rstrip(".!?")).strip()
     low = s.lower()
+    clauses = [c for c in _CLAUSE_SPLIT.split(low) if c.strip()]
+    if len(clauses) > 1:  # a long task: one clause per step, each in one of the forms
+        return {"kind": "long", "steps": [parse_instruction(c) for c in clauses]}
     for kind, rx in _FORMS:
         m = rx.match(low)
         if not m:
@@ -499,7 +522,7 @@ def parse_instruction(text: str) -> dict:
             ):
                 return {"kind": "tidy_up", "table": table, "into": a}
             return {"kind": "tidy_up", "table": table, "table_of": a, "into": "basket"}
-        a, b = _clean_phrase(m.group("a")), _clean_phrase(m.group("b"))
+        a, b = _clean_phrase(m.group("a")), _clean_phrase(m.group("b") or "basket")
         if a and b:
             return {"kind": kind, "object": a, "target": b}
     raise InstructionError(
@@ -515,6 +538,9 @@ def resolve_instruction(task: dict | str, scene) -> dict:
     if isinstance(task, str):
         task = parse_instruction(task)
     out = dict(task)
+    if task["kind"] == "long":
+        out["steps"] = [resolve_instruction(st, scene) for st in task["steps"]]
+        return out
     insts = _instances(scene)
     if task["kind"] in ("pick_place", "stack", "pour"):
         out["object"] = find_object(task["object"], insts)

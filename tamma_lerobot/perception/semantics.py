@@ -272,7 +272,8 @@ def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union
     """Two pieces of one object: they come within ``join_m`` and together are no wider than
     ``max_piece_union_m``; or the smaller one's centre lies inside the bigger one's footprint and
     together they are no wider than a small object (``max_union_m``), or no wider than the largest
-    container and the centre is inside the bigger one's convex xy hull. (Noisy depth splits a cup's near and far walls
+    container and the centre is inside the bigger one's convex xy hull. Either way both have the same
+    colour name. (Noisy depth splits a cup's near and far walls
     into two instances; two real objects cannot stand with one's centre inside the other's footprint,
     and the scan sees the room before anything is put into a container.)"""
     import cv2
@@ -280,6 +281,9 @@ def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union
     c = small.centres().mean(0)
     lo, hi = np.minimum(small.lo, big.lo), np.maximum(small.hi, big.hi)
     if (hi[:2] - lo[:2]).max() > 1.5 * max_container_m:
+        return False
+    colour = lambda t: colour_name(colour_scores(t.voxels()[1].clip(0, 255).astype(np.uint8)))  # noqa: E731
+    if colour(small) != colour(big):  # pieces of one object have its colour
         return False
     _, (w, h), _ = cv2.minAreaRect(np.concatenate([small.centres(), big.centres()])[:, :2].astype(np.float32))
     union = max(w, h)  # the union's footprint length (rotation-free)

@@ -61,6 +61,8 @@ BASE = "base"
 _ON_BASE = ("panda_link0", "panda_link1")
 
 
+START_LIMIT_TOL_RAD = 0.01  # how far past a joint limit a measured start configuration may be (clamped)
+
 class PlanningFailed(RuntimeError):
     pass
 
@@ -555,9 +557,12 @@ class PandaPlanner:
         q = np.asarray(q, float).reshape(-1)
         if q.shape != (7,) or not np.all(np.isfinite(q)):
             raise PlanningFailed(f"{what} configuration must be 7 finite joint values, got {q}")
-        if not self.within_limits(q, 1e-6):
-            bad = [f"{assets.ARM_JOINTS[i]}={q[i]:.3f} not in [{self.low[i]:.3f}, {self.high[i]:.3f}]"
-                   for i in range(7) if not self.low[i] - 1e-6 <= q[i] <= self.high[i] + 1e-6]
+        # a measured start may sit a hair past a limit (the servo pressed against it by a load): it is
+        # clamped; a goal must lie within the limits
+        tol = START_LIMIT_TOL_RAD if what == "start" else 1e-6
+        if not self.within_limits(q, tol):
+            bad = [f"{assets.ARM_JOINTS[i]}={q[i]:.4f} not in [{self.low[i]:.3f}, {self.high[i]:.3f}]"
+                   for i in range(7) if not self.low[i] - tol <= q[i] <= self.high[i] + tol]
             raise PlanningFailed(f"{what} configuration outside the joint limits: {'; '.join(bad)}")
         q = np.clip(q, self.low, self.high)
         if self.in_collision(q):

@@ -49,6 +49,7 @@ class Perception:
         self.tables: dict = {}
         self.names: dict[int, str] = {}
         self.report: dict = {}
+        self._refined: set[str] = set()
 
     # ---- scan -> memory -----------------------------------------------------------------------
     def load_scan(self, scan) -> None:
@@ -125,17 +126,22 @@ class Perception:
             raise TaskAborted(str(err)) from err
         objs = {self.names[i.id]: self._object(i) for i in self.semantics.instances
                 if i.subscene in self.tables and i.category in TEMPLATE_CATEGORIES}
-        task = {"kind": r["kind"]}
-        if r["kind"] == "tidy_up":
-            task.update(table=r["table"], into=self.names[r["into"].instance.id])
-        else:
-            task.update(object=self.names[r["object"].instance.id], target=self.names[r["target"].instance.id])
-        missing = [n for k, n in task.items() if k in ("object", "target", "into") and n not in objs]
-        if missing:
-            raise TaskAborted(f"{missing} is not on a table of the scan: the robot only manipulates on tables")
+
+        def named(r) -> dict:
+            t = {"kind": r["kind"]}
+            if r["kind"] == "tidy_up":
+                t.update(table=r["table"], into=self.names[r["into"].instance.id])
+            else:
+                t.update(object=self.names[r["object"].instance.id], target=self.names[r["target"].instance.id])
+            missing = [n for k, n in t.items() if k in ("object", "target", "into") and n not in objs]
+            if missing:
+                raise TaskAborted(f"{missing} is not on a table of the scan: the robot only manipulates on tables")
+            return t
+
+        task = {"kind": "long", "steps": [named(st) for st in r["steps"]]} if r["kind"] == "long" else named(r)
         world = WorldModel(objects=objs, tables=dict(self.tables), base_map=base_map, points=self._scan_points())
-        self.report["coarse"] = {n: np.round(o["centre"], 3).tolist() for n, o in objs.items()
-                                 if n in task.values()}
+        used = {v for st in task.get("steps", [task]) for v in st.values()}
+        self.report["coarse"] = {n: np.round(o["centre"], 3).tolist() for n, o in objs.items() if n in used}
         return world, task
 
     def _scan_points(self) -> np.ndarray:
@@ -194,16 +200,19 @@ class Perception:
         from tamma_lerobot.perception.pose import PoseError, estimate_pose
 
         for sub in subscenes:
+            if sub in self._refined:  # a later step of a long task: already completed and refined
+                continue
+            self._refined.add(sub)
             self._complete_views(sub)
             if self.cfg.refine_iters:
                 w, h = self.cfg.train_resolution
                 scale = min(1.0, w / max(v.intrinsics.width for v in self.memory.views_of(sub)))
                 self.memory.refine(sub, iters=int(self.cfg.refine_iters), train_scale=scale)
-        poses = {}
+        poses = self.report.setdefault("refined", {})
         for name in self.task_objects(world, task):
             o = world.objects.get(name)
-            if o is None or o["table"] not in subscenes:
-                continue
+            if o is None or o["table"] not in subscenes or name in world.moved or name in poses:
+                continue  # the robot moved it (its pose is where it was let go) or it is estimated already
             table = self.tables[o["table"]]
             try:  # an object the memory does not show well keeps its coarse pose
                 pts = self.instance_cloud(o["instance"], o["table"])
@@ -218,7 +227,6 @@ class Perception:
                                        est_size=tuple(float(s) for s in est.size))
             poses[name] = {"centre": np.round(world.objects[name]["centre"], 4).tolist(), "yaw": round(est.yaw, 3),
                            "score": round(float(est.score), 3), "n_points": int(est.n_points)}
-        self.report["refined"] = poses
 
     def instance_cloud(self, instance_id: int, subscene: str, max_points: int = 4000,
                        source: str | None = None) -> np.ndarray:

@@ -13,10 +13,14 @@ Stages (each timed into the report's ``timings_s``, wall clock):
 5. ``imagination``: the placement pose from the edited scene memory (``imagine=True``).
 6. ``execution``: the perceived-world task runner grasps, carries, places or pours; its planning
    time is reported apart (``planning``).
+
+A long task ("Pour ..., discard ..., and place ...") runs stages 4-6 once per step; a subscene is
+refined once, and an object the robot has moved keeps the pose where it was let go.
 """
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from contextlib import contextmanager
@@ -69,7 +73,7 @@ def make_episode_job(cfg, instruction: str, publish):
         report["snapshot"] = snapshot  # the episode publishes what it has before execution starts
         try:
             out, runner = _episode(cfg, instruction, robot, timer, report)
-            report.update({k: v for k, v in out.items() if k in ("success", "stage", "message", "liquid_ml")})
+            report.update({k: v for k, v in out.items() if k in ("success", "stage", "message", "liquid_ml", "steps")})
         except TaskAborted as err:
             report.update(stage="abort", message=str(err))
         finally:
@@ -104,21 +108,39 @@ def _episode(cfg, instruction: str, robot, timer: Timer, report: dict):
         with timer.stage("query"):
             world, task = perceive.coarse_world(task_words, base_map)
     report["task"] = task
-    pour_source = task["object"] if task["kind"] == "pour" else None
+    steps = task["steps"] if task["kind"] == "long" else [task]
+    pour_source = next((st["object"] for st in steps if st["kind"] == "pour"), None)
     runner = PerceptionTaskRunner(robot, world, pour_source=pour_source, verbose=cfg.verbose)
-    if perceive is not None:
-        _refine_while_moving(cfg, perceive, runner, world, task, timer, report)
-        if cfg.imagine and task["kind"] in ("pick_place", "stack"):
-            with timer.stage("imagination"):
-                runner.placement_override = perceive.imagine(world, task, report)
-    timer.mark("execution_start")
-    if perceive is not None:
-        report["perception"] = perceive.report
-        if cfg.rerun_dir:
-            _record(cfg, perceive, world, task, report, runner)
-    report["snapshot"](runner)
-    with timer.stage("execution"):
-        out = runner.run(task)
+    results = []
+    for k, step in enumerate(steps):
+        if perceive is not None:
+            _refine_while_moving(cfg, perceive, runner, world, step, timer, report)
+            runner.placement_override = None
+            # an object the robot has moved is no longer where the memory shows it: no imagination
+            if cfg.imagine and step["kind"] in ("pick_place", "stack") and step["object"] not in world.moved:
+                with timer.stage("imagination"):
+                    runner.placement_override = perceive.imagine(world, step, report)
+        if k == 0:
+            timer.mark("execution_start")
+            if perceive is not None:
+                report["perception"] = perceive.report
+                if cfg.rerun_dir:
+                    _record(cfg, perceive, world, step, report, runner)
+            report["snapshot"](runner)
+        with timer.stage("execution"):
+            out = runner.run(step)
+        results.append(out)
+        if not out["success"]:
+            break
+    if task["kind"] != "long":
+        return results[0], runner
+    last = results[-1]
+    out = {"task": task, "kind": "long", "success": len(results) == len(steps) and all(r["success"] for r in results),
+           "stage": None if last["success"] else f"step{len(results)}/{last['stage']}",
+           "message": last.get("message", ""), "steps": [{"task": r["task"], "success": r["success"],
+                                                          "stage": r["stage"]} for r in results]}
+    if "liquid_ml" in results[0]:
+        out["liquid_ml"] = results[0]["liquid_ml"]
     return out, runner
 
 
@@ -190,15 +212,23 @@ def _oracle_world(cfg, task_words: dict, base_map):
     tables = {t["name"]: t for t in sim.ground_truth_tables()}
 
     def find(words: str) -> str:
+        words = re.sub(r"\s+(?:on|at|from|in)\s+(?:the\s+)?\w+$", "", words)  # "green bottle on the shelf"
         hits = [n for n in objs if describe(sim.object_specs[n]) == words or n == words.replace(" ", "_")]
         if len(hits) != 1:
             raise TaskAborted(f"{words!r} names {len(hits)} objects in the room")
         return hits[0]
 
-    task = {"kind": task_words["kind"]}
-    if task["kind"] == "tidy_up":
-        task.update(table=task_words["table"], into=find(task_words["into"]))
+    def named(words: dict) -> dict:
+        t = {"kind": words["kind"]}
+        if t["kind"] == "tidy_up":
+            t.update(table=words["table"], into=find(words["into"]))
+        else:
+            t.update(object=find(words["object"]), target=find(words["target"]))
+        return t
+
+    if task_words["kind"] == "long":
+        task = {"kind": "long", "steps": [named(w) for w in task_words["steps"]]}
     else:
-        task.update(object=find(task_words["object"]), target=find(task_words["target"]))
+        task = named(task_words)
     world = WorldModel(objects=objs, tables=tables, base_map=base_map)
     return world, task

@@ -41,6 +41,7 @@ class WorldModel:
     base_map: object = None
     points: np.ndarray | None = None
     liquid: dict = field(default_factory=dict)  # name -> ml believed inside
+    moved: set = field(default_factory=set)  # objects the robot has moved: their pose is where it let go
 
     def set_pose(self, name: str, T_map_obj: np.ndarray) -> None:
         o = self.objects[name]
@@ -152,6 +153,7 @@ class PerceptionTaskRunner(OracleTaskRunner):
         old = self.__dict__.get("_held")
         if old is not None and value is None and old.name in self.world.objects:
             self.world.set_pose(old.name, self.sim.T_map_tcp() @ old.T_tcp_obj)
+            self.world.moved.add(old.name)
         self._held = value
 
     def objects(self) -> dict[str, dict]:

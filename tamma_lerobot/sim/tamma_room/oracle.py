@@ -51,6 +51,12 @@ from tamma_lerobot.robots.mobile_panda import assets, geometry
 from . import scene as S
 
 TASK_KINDS = ("pick_place", "stack", "pour", "tidy_up")
+#: The paper's long task (its appendix B, four subscenes with obstacles): "Pour the water from the shelf
+#: bottle into the pot, discard the bottle, and place the cleaning sponge in the pot". A ``long`` task
+#: dict is ``{"kind": "long", "steps": [task, ...]}`` of the single kinds; the ``four_subscenes``
+#: layout holds its objects (bottle on the shelf, pot on table_a, sponge at the sink, basket on table_b).
+LONG_TASK = "long"
+POUR_INTO_POT = ("pot",)
 SMALL_CATEGORIES = ("cube", "sponge", "toy")  # what tidy_up clears off a table
 PICKABLE_CATEGORIES = ("cube", "sponge", "toy", "cup", "mug")  # objects of pick_place tasks
 RECEPTACLES = ("basket", "bowl", "plate")  # targets of pick_place tasks (the object goes inside)
@@ -1022,6 +1028,40 @@ class OracleTaskRunner:
         return out
 
     # ---- tasks --------------------------------------------------------------------------------------
+    def _dispatch(self, task: dict) -> dict:
+        kind = task.get("kind")
+        if kind == "pick_place":
+            return self.pick_place(task["object"], task["target"])
+        if kind == "stack":
+            return self.stack(task["object"], task["target"])
+        if kind == "pour":
+            return self.pour(task["object"], task["target"])
+        if kind == "tidy_up":
+            return self.tidy_up(task["table"], task.get("into", "basket"))
+        if kind == LONG_TASK:
+            return self.run_steps(task["steps"])
+        raise ValueError(f"unknown task kind {kind!r}: use one of {(*TASK_KINDS, LONG_TASK)}")
+
+    def run_steps(self, steps: list[dict]) -> dict:
+        """A long task: its steps one after the other. The first step that fails stops it
+        (``OracleFailure`` with the step named in its stage, e.g. ``step2/grasp``); success when every
+        step succeeded."""
+        results = []
+        for k, st in enumerate(steps, 1):
+            try:
+                res = self._dispatch(st)
+            except OracleFailure as err:
+                err.stage = f"step{k}/{err.stage}"
+                err.result = {**(err.result or {}), "steps": results}
+                raise
+            results.append({"task": dict(st), "success": bool(res.get("success"))})
+            if not res.get("success"):
+                err = OracleFailure(f"step{k}/verify", st.get("object", st.get("table", "?")),
+                                    f"step {k} ({st['kind']}) ran but its goal does not hold")
+                err.result = {"steps": results}
+                raise err
+        return {"success": all(r["success"] for r in results), "steps": results}
+
     def run(self, task: dict) -> dict:
         """Run one task dict: ``{"kind": "pick_place" | "stack" | "pour", "object": A, "target": B}``
         or ``{"kind": "tidy_up", "table": T, "into": basket}``. Returns success (judged from the
@@ -1031,16 +1071,7 @@ class OracleTaskRunner:
         self.events.clear()
         out = {"task": dict(task), "kind": kind, "success": False, "stage": None, "message": ""}
         try:
-            if kind == "pick_place":
-                out.update(self.pick_place(task["object"], task["target"]))
-            elif kind == "stack":
-                out.update(self.stack(task["object"], task["target"]))
-            elif kind == "pour":
-                out.update(self.pour(task["object"], task["target"]))
-            elif kind == "tidy_up":
-                out.update(self.tidy_up(task["table"], task.get("into", "basket")))
-            else:
-                raise ValueError(f"unknown task kind {kind!r}: use one of {TASK_KINDS}")
+            out.update(self._dispatch(task))
             if not out["success"]:
                 out["stage"] = "verify"
                 out["message"] = "the motions ran but the simulator state does not meet the goal"
@@ -1056,6 +1087,18 @@ class OracleTaskRunner:
         out["wall_s"] = time.perf_counter() - w0
         out["max_track_err_rad"] = self.stats.max_track_err_rad
         return out
+
+
+def long_task(sim) -> dict:
+    """The long task of the ``four_subscenes`` room (``LONG_TASK``): pour the bottle into the pot,
+    discard the bottle into the basket, put the sponge into the pot."""
+    need = ("bottle", "pot", "basket", "sponge")
+    missing = [n for n in need if n not in sim.object_specs]
+    if missing:
+        raise ValueError(f"the long task needs {missing} in the room: use layout four_subscenes")
+    return {"kind": LONG_TASK, "steps": [{"kind": "pour", "object": "bottle", "target": "pot"},
+                                         {"kind": "pick_place", "object": "bottle", "target": "basket"},
+                                         {"kind": "pick_place", "object": "sponge", "target": "pot"}]}
 
 
 def object_on(objs: dict, spec_b, a: str, b: str, tol_z: float = 0.015) -> bool:
@@ -1095,6 +1138,8 @@ def task_success(sim, task: dict, todo: list[str] | None = None) -> bool:
         return object_on(objs, specs[b], a, b)
     if kind == "pour":
         return sim.liquid_in(task["target"]) > POUR_SUCCESS_ML
+    if kind == LONG_TASK:  # every step's goal holds at the end
+        return all(task_success(sim, st) for st in task["steps"])
     if kind == "tidy_up":
         into = task.get("into", "basket")
         todo = task_objects(sim, task) if todo is None else todo
@@ -1139,6 +1184,8 @@ def sample_tasks(sim, rng: np.random.Generator, kind: str, n: int = 1) -> list[d
         bottles = [n for n, o in objs.items() if o["category"] == "bottle"]
         cands = [{"kind": kind, "object": a, "target": b} for a in bottles for b, o in objs.items()
                  if o["category"] in POUR_TARGETS and o["table"] != objs[a]["table"]]
+    elif kind == LONG_TASK:
+        cands = [long_task(sim)]
     elif kind == "tidy_up":
         baskets = [n for n, o in objs.items() if o["category"] == "basket"]
         tables = sorted({o["table"] for o in objs.values() if o["table"]})

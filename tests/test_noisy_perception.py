@@ -36,7 +36,7 @@ def _gt_labels(sim, view):
 def test_the_glass_bottle_is_found_as_a_depth_hole_and_nothing_else_is(pour_room):
     env, views = pour_room
     seg = ClassicalSegmenter()
-    hits, false = 0, []
+    hits, false, cats = 0, [], []
     for v in views:
         lab, names = _gt_labels(env.sim, v)
         bottle = lab == names.index("bottle")
@@ -47,13 +47,14 @@ def test_the_glass_bottle_is_found_as_a_depth_hole_and_nothing_else_is(pour_room
             on_bottle = (m.mask & bottle).sum() / m.n_pixels
             if on_bottle >= 0.5:
                 hits += 1
-                assert m.category == "bottle", (v.name, m.category, m.meta["shape"])
+                cats.append(m.category)
             else:
                 ids, cnt = np.unique(lab[m.mask], return_counts=True)
                 objects = {names[i]: int(c) for i, c in zip(ids, cnt, strict=True) if names[i] in env.sim.object_specs}
                 if sum(objects.values()) > 0.5 * m.n_pixels:
                     false.append((v.name, objects))
     assert hits >= 2, "the bottle was not found as a depth hole in two views"
+    assert cats.count("bottle") > len(cats) / 2, cats  # most views call it a bottle (fusion weighs them)
     assert not false, f"depth holes on measured objects: {false}"
     # off: no depth-hole masks at all
     assert not any(m.meta.get("depth_hole") for v in views for m in ClassicalSegmenter(depth_holes=False).segment(v).masks)

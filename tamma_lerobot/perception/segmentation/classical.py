@@ -251,8 +251,9 @@ def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | Non
         L, W, fill = L0, W0, feat["fill"]
         if cat in ROUND and dia > 0 and dia > W0:  # a partly seen round body: its fitted circle
             L, W, fill = max(L0, dia) if cat == "mug" else dia, dia, pfill
+        Hc = max(H, ph) if feat.get("height_lower_bound") else H  # a cut-off object: at least H tall
         d2 = (
-            (math.log(L / pl)) ** 2 + (math.log(W / pw)) ** 2 + 1.5 * (math.log(H / ph)) ** 2
+            (math.log(L / pl)) ** 2 + (math.log(W / pw)) ** 2 + 1.5 * (math.log(Hc / ph)) ** 2
         ) / SIZE_SIGMA**2
         d2 += ((fill - pfill) / 0.12) ** 2
         d2 += ((feat["hollow"] - phollow) / 0.45) ** 2
@@ -569,8 +570,8 @@ class ClassicalSegmenter(Segmenter):
 
 
 def depth_hole_objects(view, depth, planes, inliers, taken, *, min_px: int = 10, hole_frac: float = 0.6,
-                       min_support_frac: float = 0.5, max_width_m: float = 0.2, max_height_m: float = 0.35,
-                       backend: str = "classical") -> list[InstanceMask]:
+                       min_support_frac: float = 0.4, max_width_m: float = 0.2, max_height_m: float = 0.35,
+                       backend: str = "classical", reasons: list | None = None) -> list[InstanceMask]:
     """Objects the depth camera does not see (glass, polished metal): blobs of missing depth that stand
     on a support plane. A D435 returns almost no depth on a glass bottle, so point clusters miss it,
     but the table around it is measured: a region where at least ``hole_frac`` of the pixels (5 px
@@ -585,28 +586,35 @@ def depth_hole_objects(view, depth, planes, inliers, taken, *, min_px: int = 10,
     that distance. Category from those (a round footprint of that width: ``category_scores`` with the
     fill of a circle), colour from its pixels. The mask has no depth: a completer
     (``depth_completion.ShapePriorCompleter``) fills it before fusion (``build_semantics(completer=)``),
-    else fusion has no points for it and drops it (the paper's "Ours*" without completion)."""
+    else fusion has no points for it and drops it (the paper's "Ours*" without completion).
+    ``reasons``: a list that gets ``(x, y, w, h, why)`` for every hole region turned down."""
+
+    def no(why: str) -> None:
+        if reasons is not None:
+            reasons.append((x0, y0, w, h, why))
     H, W = depth.shape
     k = max(3, int(round(5 * W / 320)) | 1)
     invalid = (~(depth > 0)).astype(np.float32)
     frac = cv2.blur(invalid, (k, k), borderType=cv2.BORDER_REPLICATE)
     hole = (frac >= hole_frac) & ~cv2.dilate(taken.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(hole.astype(np.uint8), connectivity=8)
     intr = view.intrinsics
     T = np.asarray(view.T_map_cam, np.float64)
     out = []
-    for c in range(1, n):
-        x0, y0, w, h, area = (int(v) for v in stats[c])
-        # the foot and both sides must be in view; the top may be cut off (a tall bottle seen from close)
-        if area < min_px or x0 <= 1 or x0 + w >= W - 1 or y0 + h >= H - 1:
-            continue
-        blob = lab == c
+    for blob in _hole_candidates(hole, np.asarray(view.rgb), inliers, min_px):
         ys_b, xs_b = np.nonzero(blob)
+        x0, y0 = int(xs_b.min()), int(ys_b.min())
+        w, h, area = int(xs_b.max()) - x0 + 1, int(ys_b.max()) - y0 + 1, int(blob.sum())
+        # the foot and both sides must be in view; the top may be cut off (a tall bottle seen from close)
+        if x0 <= 1 or x0 + w >= W - 1 or y0 + h >= H - 1:
+            no("touches the left, right or bottom border")
+            continue
         hull = cv2.convexHull(np.stack([xs_b, ys_b], 1).astype(np.int32))
         if area < 0.6 * max(1.0, cv2.contourArea(hull)):  # the edge holes around a measured object: a ring
+            no("not solid (a ring)")
             continue
         ring = cv2.dilate(blob.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~blob
         if (ring & taken).sum() > 0.3 * ring.sum():  # missing depth on a part of a measured object
+            no("borders a measured object")
             continue
         # the boundary band just below the blob: one support plane's inliers
         below = np.zeros_like(blob)
@@ -619,6 +627,7 @@ def depth_hole_objects(view, depth, planes, inliers, taken, *, min_px: int = 10,
         fr = [float((m & below).sum()) / float(below.sum()) for m in inliers]
         pk = int(np.argmax(fr))
         if fr[pk] < min_support_frac:
+            no(f"foot not on a support ({fr[pk]:.2f})")
             continue
         # the support continues on both sides of the blob's lower third (a stereo shadow has the nearer
         # object that casts it on one side; a bowl's shadowed inside has its rim around it)
@@ -630,7 +639,8 @@ def depth_hole_objects(view, depth, planes, inliers, taken, *, min_px: int = 10,
                 edge[y_] = min(edge.get(y_, x_), x_) if sgn < 0 else max(edge.get(y_, x_), x_)
             pts_side = [(y_, x_ + sgn * dx) for y_, x_ in edge.items() for dx in (1, 2, 3) if 0 <= x_ + sgn * dx < W]
             side_ok.append(np.mean([inliers[pk][y_, x_] for y_, x_ in pts_side]) if pts_side else 0.0)
-        if min(side_ok) < 0.4:
+        if min(side_ok) < 0.25:
+            no(f"support not on both sides ({side_ok[0]:.2f}, {side_ok[1]:.2f})")
             continue
         pl = planes[pk]
         # the front foot: rays through the lowest blob pixels hit the plane
@@ -650,21 +660,71 @@ def depth_hole_objects(view, depth, planes, inliers, taken, *, min_px: int = 10,
         if not _inside_convex(pl.hull_xy, feet[:, :2]).mean() > 0.5:
             continue
         z_cam = float(np.median(t))  # ~ range along the optical axis to the foot
-        width = w * z_cam / intr.fx
+        width = max(1, w - 2) * z_cam / intr.fx  # less the edge dropout on both sides (~1 px each)
         height = h * z_cam / intr.fy * 1.15  # the blob's top edge is the object's top rim, seen a bit from above
-        if not (0.03 <= width <= max_width_m and 0.03 <= height <= max_height_m):
+        if not (0.045 <= width <= max_width_m and 0.03 <= height <= max_height_m):
+            no(f"size {width:.3f} x {height:.3f} m")
             continue
         foot = np.median(feet, 0)
         away = foot[:2] - o[:2]
         away /= max(1e-9, float(np.linalg.norm(away)))
         cxy = foot[:2] + away * width / 2
         feat = {"length": width, "width": width, "height": height, "fill": math.pi / 4, "hollow": 0.0,
-                "handle": 0.0, "cx": float(cxy[0]), "cy": float(cxy[1]), "yaw": 0.0, "n": float(area)}
+                "handle": 0.0, "cx": float(cxy[0]), "cy": float(cxy[1]), "yaw": 0.0, "n": float(area),
+                "height_lower_bound": bool(y0 <= 1)}  # the image's top cuts it: at least this tall
         cats, kind = category_scores(feat)
         cs = colour_scores(np.asarray(view.rgb)[blob])
         out.append(InstanceMask(blob, colour_name(cs), cs, argmax_key(cats), cats, 0.5, kind, pl.height,
                                 {"backend": backend, "border": False, "plane": pk, "shape": feat,
                                  "depth_hole": True}))
+    return out
+
+
+def _hole_candidates(hole: np.ndarray, rgb: np.ndarray, inliers: list, min_px: int,
+                     max_colour_dist: float = 20.0) -> list[np.ndarray]:
+    """Regions of missing depth that may be one object each: every connected hole region; and where
+    a region also takes in the background (a glass bottle near the top of the image joins the band of
+    far pixels a D435 does not measure), the part of it that grows from where it meets a support
+    (hole pixels just above plane inliers) through pixels of the colour found there (CIELAB distance
+    below ``max_colour_dist``)."""
+    H, W = hole.shape
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(hole.astype(np.uint8), connectivity=8)
+    support = np.zeros((H, W), bool)
+    for m in inliers:
+        support |= m
+    # a hole pixel with the support right below it (within 2 px): where an object stands
+    below = np.zeros((H, W), bool)
+    for d in (1, 2):
+        below[:-d] |= support[d:]
+    foot = hole & below
+    labc = cv2.cvtColor(np.ascontiguousarray(rgb[..., :3]).astype(np.uint8), cv2.COLOR_RGB2LAB).astype(np.float32)
+    out = []
+    for c in range(1, n):
+        x0, y0, w, h, area = (int(v) for v in stats[c])
+        if area < min_px:
+            continue
+        comp = lab == c
+        out.append(comp)
+        touches = x0 <= 1 or y0 <= 1 or x0 + w >= W - 1 or y0 + h >= H - 1
+        if not touches and area <= 0.1 * H * W:
+            continue
+        # split: colour-consistent regions grown from each stretch of foot pixels
+        fk, flab = cv2.connectedComponents((foot & comp).astype(np.uint8), connectivity=8)
+        for f in range(1, fk):
+            seed = flab == f
+            if seed.sum() < 3:
+                continue
+            ys, xs = np.nonzero(seed)
+            rows = np.clip(np.r_[ys, ys - 1, ys - 2, ys - 3], 0, H - 1)
+            cols = np.r_[xs, xs, xs, xs]
+            ref = np.median(labc[rows, cols], 0)
+            close = comp & (np.linalg.norm(labc - ref, axis=-1) < max_colour_dist)
+            rk, rlab = cv2.connectedComponents(close.astype(np.uint8), connectivity=4)
+            ids = np.unique(rlab[seed & close])
+            region = np.isin(rlab, ids[ids > 0])
+            region = cv2.morphologyEx(region.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool) & comp
+            if min_px <= region.sum() < 0.9 * area:
+                out.append(region)
     return out
 
 

@@ -77,7 +77,10 @@ class Perception:
             self.report["semantics_cached"] = True
         else:
             seg = self._segmenter()
-            self.semantics = build_semantics(self.views, seg, completer=self._completer(), keep_segmentations=False)
+            # only a shape-aware completer can give a glass object its depth back (a hole fill would
+            # put the table there)
+            hole_completer = self._completer() if self.cfg.depth_completion in ("shape_prior", "diffusion") else None
+            self.semantics = build_semantics(self.views, seg, completer=hole_completer, keep_segmentations=False)
             sem_path.write_bytes(pickle.dumps(self.semantics))
             self.report["semantics_cached"] = False
         self.report["depth_hole_fills"] = len(getattr(self.semantics, "depth_fills", []))

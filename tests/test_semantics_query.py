@@ -278,3 +278,19 @@ def test_parse_the_long_task_and_discard():
     assert [s["kind"] for s in two["steps"]] == ["pick_place", "stack"]
     with pytest.raises(InstructionError, match="Discard the"):
         parse_instruction("Pour the water into the pot, juggle the cubes")
+
+
+def test_a_mug_taken_for_a_cup_is_still_found_by_its_colour():
+    """Under noise a mug with its handle hidden is classified a cup: 'the green mug' falls back to the
+    one green cup; with a real green mug there it is that one; with two green cups it is not guessed."""
+    insts = [_inst(0, "cup", "green", "table_0", 0.0), _inst(1, "cup", "white", "table_1", 1.0),
+             _inst(2, "pot", "brown", "table_1", 1.3)]
+    insts[0].scores = {"category": {"cup": 0.99, "mug": 0.001}, "colour": {"green": 1.0}}
+    assert find_object("the green mug", insts).instance.id == 0
+    assert find_object("the brown basket", insts).instance.id == 2
+    mug = _inst(3, "mug", "green", "table_1", 1.5)
+    assert find_object("the green mug", [*insts, mug]).instance.id == 3
+    twins = [insts[0], _inst(4, "cup", "green", "table_1", 1.6)]
+    twins[1].scores = insts[0].scores
+    with pytest.raises((AmbiguousQueryError, UnknownObjectError)):
+        find_object("the green mug", twins)

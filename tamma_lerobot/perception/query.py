@@ -293,13 +293,18 @@ def _label(inst) -> str:
     return inst.label() if hasattr(inst, "label") else str(inst)
 
 
+#: Category pairs a shape classifier confuses; a query for one falls back to the other when the colour
+#: leaves a single candidate (``find_object``).
+CONFUSABLE: tuple[tuple[str, ...], ...] = (("cup", "mug"), ("basket", "pot"))
+
+
 def find_object(
     query: str | ObjectQuery, scene, soft_min: float = 0.08, soft_ratio: float = 3.0
 ) -> QueryResult:
     """The instance ``query`` names (module docstring). ``soft_min``: the least soft score taken when
     nothing matches exactly; ``soft_ratio``: how much better than the next it must be."""
     insts = _instances(scene)
-    subs = sorted({str(i.subscene) for i in insts if i.subscene})
+    subs = sorted({str(i.subscene) for i in insts if i.subscene} | set(getattr(scene, "subscenes", None) or ()))
     q = query if isinstance(query, ObjectQuery) else parse_query(query, subs)
     have = ", ".join(sorted(_label(i) for i in insts)) or "nothing (scan the subscenes first)"
     if not q.categories and q.unknown_words:
@@ -356,6 +361,15 @@ def find_object(
         return QueryResult(i, np.asarray(i.centre, float), i.subscene, scored[0][0], False, q)
     if len(scored) > 1:
         _raise_ambiguous(q, [insts[k] for _, k in scored if _ >= scored[0][0] / soft_ratio])
+    # categories a shape classifier confuses (a mug with its handle hidden is a cup; a basket seen in
+    # part looks like a pot): the one object of the named colour in the sibling category
+    group = next((g for g in CONFUSABLE if q.categories and set(q.categories) <= set(g)), None)
+    if group is not None and q.colour:
+        near = [i for i in insts if i.category in group and i.colour == q.colour
+                and not (q.subscene and i.subscene != q.subscene)]
+        if len(near) == 1:
+            i = near[0]
+            return QueryResult(i, np.asarray(i.centre, float), i.subscene, max(soft(i), 1e-3), False, q)
     if q.subscene:
         elsewhere = [i for i in insts if exact_ok(i, use_sub=False)]
         if elsewhere:

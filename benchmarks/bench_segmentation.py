@@ -108,7 +108,7 @@ def backends(sim):
     return out
 
 
-def run_layout(layout: str, seeds: list[int], width: int, height: int, log=print) -> dict:
+def run_layout(layout: str, seeds: list[int], width: int, height: int, log=print, noise: bool = False) -> dict:
     from tamma_lerobot.perception.views import sim_scan
     from tamma_lerobot.planning.arm import PandaPlanner
     from tamma_lerobot.sim.tamma_room import TammaRoomSim
@@ -121,6 +121,12 @@ def run_layout(layout: str, seeds: list[int], width: int, height: int, log=print
         sim.reset(seed)
         t0 = time.perf_counter()
         views = sim_scan(sim, planner=planner)
+        if noise:  # the D435-like noise of the wrist camera (glass loses 97 % of its depth, steel 60 %)
+            from tamma_lerobot.sim.tamma_room.sensor_noise import noisy_depth
+
+            rng = np.random.default_rng(seed + 1)
+            for v in views:
+                v.depth = noisy_depth(sim, v, rng).astype(np.float32)
         n_views += len(views)
         log(f"{layout} seed {seed}: {len(views)} views rendered in {time.perf_counter() - t0:.1f}s")
         gt = sim.ground_truth_objects()
@@ -129,7 +135,16 @@ def run_layout(layout: str, seeds: list[int], width: int, height: int, log=print
             segs = [seg.segment(v) for v in views]
             t_seg = time.perf_counter() - t0
             t0 = time.perf_counter()
-            scene = fuse_views(views, segs)
+            vb = views
+            if noise:  # what the policy does: depth holes (glass) completed with the shape prior, then fusion
+                import copy
+
+                from tamma_lerobot.perception.depth_completion import make_completer
+                from tamma_lerobot.perception.semantics import complete_depth_holes
+
+                vb = [copy.copy(v) for v in views]
+                complete_depth_holes(vb, segs, make_completer("shape_prior"))
+            scene = fuse_views(vb, segs)
             t_fuse = time.perf_counter() - t0
             ev = evaluate(scene, gt)
             a = acc.setdefault(
@@ -181,17 +196,20 @@ def main(argv=None) -> int:
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--noise", action="store_true",
+                    help="D435-like depth noise on the scan (sensor_noise.noisy_depth); glass found as depth holes "
+                    "is completed with the shape prior before fusion. Writes its own section.")
     a = ap.parse_args(argv)
     t_all = time.perf_counter()
-    runs = [run_layout("three_tables", [0] if a.quick else parse_seeds(a.seeds), a.width, a.height)]
+    runs = [run_layout("three_tables", [0] if a.quick else parse_seeds(a.seeds), a.width, a.height, noise=a.noise)]
     if not a.quick and parse_seeds(a.four_seeds):
-        runs.append(run_layout("four_subscenes", parse_seeds(a.four_seeds), a.width, a.height))
+        runs.append(run_layout("four_subscenes", parse_seeds(a.four_seeds), a.width, a.height, noise=a.noise))
     wall = time.perf_counter() - t_all
     parts = [
-        "## Segmentation, instances and queries (TaMMa room)",
+        "## Segmentation, instances and queries (TaMMa room)" + (", with D435-like depth noise" if a.noise else ""),
         "",
         f"`python benchmarks/bench_segmentation.py "
-        f"{'--quick' if a.quick else f'--seeds {a.seeds} --four-seeds {a.four_seeds}'}` "
+        f"{'--quick' if a.quick else f'--seeds {a.seeds} --four-seeds {a.four_seeds}'}{' --noise' if a.noise else ''}` "
         f"({platform.processor() or platform.machine()}, {os.cpu_count()} CPUs shared with other jobs, "
         f"{time.strftime('%Y-%m-%d')}, {wall / 60:.1f} min, "
         f"load average {os.getloadavg()[0]:.1f} at the end: "
@@ -223,9 +241,13 @@ def main(argv=None) -> int:
     parts += [
         "",
         "What the numbers mean and what they do not:",
-        "- The simulator's depth is exact and its objects are the catalogue the classical shape prototypes "
-        "were written for; on a real D435 scan expect worse (depth noise needs `min_height_m` ~1 cm; "
-        "thin or dark objects lose depth).",
+        ("- Depth with the D435-like noise model (edge holes, stereo shadows, axial noise, quantisation, "
+         "speckle; the glass bottle loses 97 % of its pixels, the steel pot 60 %); the classical segmenter "
+         "finds glass as depth holes standing on a table and the shape prior completes them before fusion "
+         "(the policy's order). The objects are still the catalogue the shape prototypes were written for."
+         if a.noise else
+         "- The simulator's depth is exact and its objects are the catalogue the classical shape prototypes "
+         "were written for; on a real D435 scan expect worse (see the section with depth noise below)."),
         "- The U-Net was trained on renders of seeds 1000-1023 of both layouts (the benchmark seeds are "
         "disjoint), so it has seen this renderer, these objects and these lights.",
         "- The yellow sponge's top is its green scrub layer, so it is often named green (queries for the "
@@ -236,7 +258,7 @@ def main(argv=None) -> int:
     text = "\n".join(parts)
     print(text)
     if not a.no_write:
-        write_section("bench_segmentation", text)
+        write_section("bench_segmentation_noise" if a.noise else "bench_segmentation", text)
     return 0
 
 

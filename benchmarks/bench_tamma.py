@@ -64,6 +64,21 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
     return rows
 
 
+def failure_cause(row: dict) -> str:
+    """A short name for why an episode failed, from the policy's report in the episode log."""
+    p = row.get("policy") or {}
+    stage, msg = p.get("stage"), p.get("message") or ""
+    if stage == "abort":
+        if msg.startswith("nothing in the scene") or msg.startswith("no ") or "there is no subscene" in msg:
+            return "abort: object not found"
+        if "matches" in msg:
+            return "abort: ambiguous (duplicate instances)"
+        return "abort: " + msg.split(":")[0][:40]
+    if stage:
+        return f"stage {stage}"
+    return "time limit or not judged a success (the runner finished)"
+
+
 def _median(xs):
     xs = sorted(x for x in xs if x is not None)
     return xs[len(xs) // 2] if xs else None
@@ -74,8 +89,11 @@ def table(results: dict, a) -> str:
              f"`python benchmarks/bench_tamma.py --episodes {a.episodes}` on this 2-core CPU (shared), "
              f"{a.width}x{a.height} wrist camera, {a.scan_views} scan views per table, refine_iters={a.refine_iters}, "
              f"noise={'on' if a.noise else 'off'}, seeds {a.seed}.. (each episode a new randomised room and a "
-             "cross-table task). Success from the simulator's state; the paper's numbers are real-robot trials "
-             "out of 10.", "",
+             "cross-table task; the long task: the four-subscene room). Success from the simulator's state; the "
+             "paper's numbers are real-robot trials out of 10. *ours*: `--policy.depth_completion=shape_prior` "
+             "(glass found as depth holes and completed before fusion, fine poses from the completed scan views); "
+             "*ours\\**: `--policy.depth_completion=none` (glass stays unseen, no completion before the pose); "
+             "*oracle poses*: `--policy.world=oracle`, the same runner on ground-truth poses.", "",
              "| task | ours (with depth completion) | ours* (without) | oracle poses (upper bound) | paper ours / ours* | "
              "HomeRobot | F3RM |", "|---|---|---|---|---|---|---|"]
     for i, t in enumerate(TASKS):
@@ -104,6 +122,16 @@ def table(results: dict, a) -> str:
         lines.append(f"| {t} | {f(g('memory'))} | {f(g('query'))} | {f(g('refinement'))} | {f(g('navigation'))} | "
                      f"{f(g('wait_refinement'))} | {f(g('planning'))} | {f(m('first_base_motion'))} | "
                      f"{f(m('execution_start'))} | {f(_median([r.get('completion_time_s') for r in rows]))} |")
+    lines += ["", "Why episodes failed (count per task and variant; from each episode's policy report):", "",
+              "| task | variant | failures |", "|---|---|---|"]
+    for (t, v), rows in sorted(results.items(), key=lambda kv: (TASKS.index(kv[0][0]), kv[0][1])):
+        causes: dict[str, int] = {}
+        for r in rows:
+            if not r["success"]:
+                c = failure_cause(r)
+                causes[c] = causes.get(c, 0) + 1
+        if rows:
+            lines.append(f"| {t} | {v} | {'; '.join(f'{k}: {n}' for k, n in sorted(causes.items(), key=lambda kv: -kv[1])) or 'none'} |")
     seq = [(t, results.get((t, "ours")), results.get((t, "sequential"))) for t in TASKS]
     seq = [(t, c, s) for t, c, s in seq if c and s]
     if seq:

@@ -175,3 +175,22 @@ def test_fine_cube_poses_from_the_completed_views_under_noise():
             assert e_v.score >= e_m.score - 1e-6
     finally:
         env.close()
+
+
+def test_the_instruction_names_the_category_when_the_classifier_confused_it():
+    """'the brown basket' resolved to an instance classified a pot: the world object becomes a basket
+    (its template's size, so the objects that fit inside a basket fit); an exact match is left alone."""
+    from tamma_lerobot.perception.query import QueryResult, parse_query
+    from tamma_lerobot.policies.tamma.configuration_tamma import TammaConfig
+    from tamma_lerobot.policies.tamma.perceive import Perception
+    from tamma_lerobot.policies.tamma.runner import _T, template_spec
+
+    p = Perception(TammaConfig())
+    obj = {"category": "pot", "size": tuple(template_spec("pot").size), "T_map_obj": _T(1.0, 0.0, 0.7)}
+    p._take_named_category(obj, QueryResult(None, np.zeros(3), "table_0", 0.1, False, parse_query("brown basket")))
+    basket = template_spec("basket")
+    assert obj["category"] == "basket" and obj["size"] == tuple(basket.size)
+    assert abs(obj["centre"][2] - (0.7 + basket.size[2] / 2)) < 1e-9
+    cup = {"category": "cup", "size": tuple(template_spec("cup").size), "T_map_obj": _T(0.0, 0.0, 0.7)}
+    p._take_named_category(cup, QueryResult(None, np.zeros(3), "table_0", 1.0, True, parse_query("red cup")))
+    assert cup["category"] == "cup" and "named_category" not in cup

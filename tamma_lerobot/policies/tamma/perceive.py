@@ -139,6 +139,9 @@ class Perception:
             missing = [n for k, n in t.items() if k in ("object", "target", "into") and n not in objs]
             if missing:
                 raise TaskAborted(f"{missing} is not on a table of the scan: the robot only manipulates on tables")
+            for k in ("object", "target", "into"):
+                if k in t:
+                    self._take_named_category(objs[t[k]], r[k])
             return t
 
         task = {"kind": "long", "steps": [named(st) for st in r["steps"]]} if r["kind"] == "long" else named(r)
@@ -146,6 +149,21 @@ class Perception:
         used = {v for st in task.get("steps", [task]) for v in st.values()}
         self.report["coarse"] = {n: np.round(o["centre"], 3).tolist() for n, o in objs.items() if n in used}
         return world, task
+
+    def _take_named_category(self, obj: dict, res) -> None:
+        """The instruction named the object's category and the query took a confusable sibling (a
+        basket the classifier called a pot, a mug called a cup): the user's word wins, and with it the
+        category's template (its size, its interior)."""
+        q = getattr(res, "query", None)
+        if q is None or not q.categories or obj["category"] in q.categories:
+            return
+        cat = q.categories[0]
+        if cat not in TEMPLATE_CATEGORIES:
+            return
+        spec = template_spec(cat)
+        obj.update(category=cat, size=tuple(float(v) for v in spec.size), named_category=True)
+        T = obj["T_map_obj"]
+        obj["centre"] = (T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3]
 
     def _scan_points(self) -> np.ndarray:
         return self.memory.model.means.detach().cpu().numpy()[::4]

@@ -433,6 +433,9 @@ class ShapePriorCompleter(DepthCompleter):
         if self.keep_measured:
             fill = np.where(d > 0, d, fill)
         report["filled_by_prior"] = int(hit.sum())
+        prior = np.zeros(m.shape, bool)  # the pixels the template's surface filled (the rest: classical fill)
+        prior[v[hit], u[hit]] = True
+        report["prior_mask"] = prior
         # the fitted template's pose and size (origin at its bottom centre, z up), camera / map frame
         x = fit["x"]
         T_go = np.eye(4)

@@ -579,12 +579,14 @@ def build_semantics(views, segmenter=None, completer=None, **fuse_kwargs) -> Sce
     return sem
 
 
-def complete_depth_holes(views, segmentations, completer) -> list:
+def complete_depth_holes(views, segmentations, completer, min_iou: float = 0.6) -> list:
     """Fill the masks flagged ``meta["depth_hole"]`` (objects the camera returned no depth on: glass,
     polished metal) in their views' depth with ``completer`` (``depth_completion``: the shape prior
     fits the mask's category template standing on the support around it). Modifies ``view.depth``
     in place, only inside those masks and only where it was missing; returns the fills
-    ``(view index, flat indices, metres)``. A completion that fails leaves the view as it was."""
+    ``(view index, flat indices, metres)``. A completion that fails, falls back to a plain hole fill,
+    or whose template silhouette matches the mask with an IoU below ``min_iou`` (a mask the image
+    border cuts, a hole that is not the category's shape) leaves the view as it was."""
     import logging
 
     fills = []
@@ -599,7 +601,13 @@ def complete_depth_holes(views, segmentations, completer) -> list:
             except Exception as err:  # noqa: BLE001 - keep the measured depth
                 logging.getLogger(__name__).info("completing a %s depth hole in view %d failed: %s", m.category, vi, err)
                 continue
+            rep = getattr(completer, "last_report", None) or {}
+            logging.getLogger(__name__).debug("depth hole %s in view %d: iou %s", m.category, vi, rep.get("iou"))
+            if rep.get("fallback") or rep.get("iou", 1.0) < min_iou:
+                continue  # the category's shape does not explain the hole: no invented depth
             put = m.mask & ~(d > 0) & (np.asarray(new) > 0)
+            if rep.get("prior_mask") is not None:  # only where the category's surface is, not the fill around it
+                put &= rep["prior_mask"]
             if not put.any():
                 continue
             idx = np.flatnonzero(put.ravel())

@@ -194,3 +194,26 @@ def test_the_instruction_names_the_category_when_the_classifier_confused_it():
     cup = {"category": "cup", "size": tuple(template_spec("cup").size), "T_map_obj": _T(0.0, 0.0, 0.7)}
     p._take_named_category(cup, QueryResult(None, np.zeros(3), "table_0", 1.0, True, parse_query("red cup")))
     assert cup["category"] == "cup" and "named_category" not in cup
+
+
+def test_closing_fingers_centre_the_held_object():
+    """A bottle perceived 2 cm off along the fingers' closing axis (TCP y) is held centred between
+    them after the grasp; along the approach (TCP z) the perceived offset stays; the world follows."""
+    from tamma_lerobot.policies.tamma.runner import _T, PerceptionTaskRunner, WorldModel, template_spec
+
+    class Hand:
+        def T_map_tcp(self):
+            return _T(1.0, 2.0, 0.9)
+
+    spec = template_spec("bottle")
+    world = WorldModel(objects={"bottle": {"category": "bottle", "size": tuple(spec.size), "T_map_obj": np.eye(4)}})
+    runner = PerceptionTaskRunner.__new__(PerceptionTaskRunner)  # no planner needed for this
+    runner.world, runner.sim = world, Hand()
+    R = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # object z (its axis) along TCP -x
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = (0.0, 0.02, 0.015)
+    out = runner._grasped_pose("bottle", T)
+    c = out @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0]
+    assert abs(c[1]) < 1e-12 and np.allclose(out[[0, 2], 3], T[[0, 2], 3])
+    assert np.allclose(world.objects["bottle"]["T_map_obj"], Hand().T_map_tcp() @ out)

@@ -11,8 +11,8 @@ from the simulator's ground truth. ``PerceptionTaskRunner`` replaces every one o
 - the arm's collision scene is the perceived tables (top slab and body down to the floor), the
   room's walls and the base map's other occupied cells as boxes (heights from the scan where it saw
   them, else 1 m), and the perceived objects;
-- a held object is where the grasp put it relative to the hand; after release it stays where it was
-  let go. Whether something is still held is read from the gripper opening (the fingers did not
+- a held object is where the grasp put it relative to the hand, centred between the fingers when
+  they close (they push it there); after release it stays where it was let go. Whether something is still held is read from the gripper opening (the fingers did not
   close fully), not from ground truth;
 - liquid: the object of a pour holds liquid until it has been poured.
 """
@@ -203,6 +203,19 @@ class PerceptionTaskRunner(OracleTaskRunner):
     def _cup_ml(self, cup: str) -> float:
         """The robot cannot weigh the cup: it believes the whole content of the pour's source went in."""
         return max(self.world.liquid.values(), default=0.0)
+
+    def _grasped_pose(self, name: str, T_tcp_obj: np.ndarray) -> np.ndarray:
+        """Closing parallel fingers centres what they hold between them: the object's centre moves
+        onto the fingers' midplane (TCP y = 0, y being the closing axis) whatever the perceived pose
+        said; along the approach and the finger length the perceived offset stands. The world model
+        follows (the object is where the hand holds it)."""
+        o = self.world.objects[name]
+        spec = self.spec(name)
+        c = T_tcp_obj @ np.r_[spec.params.get("bbox_centre_x", 0.0), 0.0, o["size"][2] / 2, 1.0]
+        T = np.asarray(T_tcp_obj, float).copy()
+        T[1, 3] -= c[1]
+        self.world.set_pose(name, self.sim.T_map_tcp() @ T)
+        return T
 
     def _remeasure_hold(self) -> None:
         h = self._held

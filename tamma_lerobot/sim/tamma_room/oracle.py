@@ -541,7 +541,7 @@ class OracleTaskRunner:
                                 f"the fingers closed to {width * 1000:.1f} mm: nothing between them")
         o = self.objects()[name]
         T_map_tcp = self.sim.T_map_tcp()
-        T_tcp_obj = np.linalg.solve(T_map_tcp, o["T_map_obj"])
+        T_tcp_obj = self._grasped_pose(name, np.linalg.solve(T_map_tcp, o["T_map_obj"]))
         grasp = dataclasses.replace(r.grasp, T_obj_tcp=np.linalg.inv(T_tcp_obj))
         shape, T_obj_shape = G.object_shape(o["category"], o["size"])
         support = self._support_names(o["table"])
@@ -565,6 +565,10 @@ class OracleTaskRunner:
             raise
         self._log("pick", f"{name}: held, width {width * 1000:.1f} mm")
         return self.held
+
+    def _grasped_pose(self, name: str, T_tcp_obj: np.ndarray) -> np.ndarray:
+        """The object's pose in the hand right after the fingers closed (here: ground truth as it is)."""
+        return T_tcp_obj
 
     def _remeasure_hold(self) -> None:
         """Read the held object's pose in the hand again from ground truth (it can slide a little

@@ -134,6 +134,10 @@ def table(results: dict, a) -> str:
             lines.append(f"| {t} | {v} | {'; '.join(f'{k}: {n}' for k, n in sorted(causes.items(), key=lambda kv: -kv[1])) or 'none'} |")
     seq = [(t, results.get((t, "ours")), results.get((t, "sequential"))) for t in TASKS]
     seq = [(t, c, s) for t, c, s in seq if c and s]
+    # the same rooms for both orders
+    seq = [(t, [r for r in c if r["seed"] in {x["seed"] for x in s}], [r for r in s if r["seed"] in {x["seed"] for x in c}])
+           for t, c, s in seq]
+    seq = [(t, c, s) for t, c, s in seq if c and s]
     if seq:
         lines += ["", "Moving while optimising vs sequential (median over the same seeds): time to first base motion "
                   "and time to the start of execution (s, wall).", "",
@@ -144,7 +148,7 @@ def table(results: dict, a) -> str:
             fc, fs = mc(c, "first_base_motion"), mc(s, "first_base_motion")
             ec, es = mc(c, "execution_start"), mc(s, "execution_start")
             ratio = f"{es / ec:.2f}x" if ec and es else "-"
-            lines.append(f"| {t} | {fc} | {fs} | {ec} | {es} | {ratio} |")
+            lines.append(f"| {t} ({len(c)} rooms) | {fc} | {fs} | {ec} | {es} | {ratio} |")
     return "\n".join(lines)
 
 

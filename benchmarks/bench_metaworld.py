@@ -2,11 +2,15 @@
 same expert demos, the final checkpoint of each evaluated on unseen seeds with ``lerobot-eval``.
 
 Everything runs through LeRobot's own CLIs (and ``tamma-record-metaworld``), exactly as a user
-would. Results are appended to ``runs/bench_metaworld/results.jsonl`` and the table between
-``<!-- bench_metaworld:start/end -->`` in docs/benchmarks.md is regenerated from all results.
+would. Results are appended to ``benchmarks/results/bench_metaworld.jsonl`` (committed, so the
+table survives a fresh clone) and the table between ``<!-- bench_metaworld:start/end -->`` in
+docs/benchmarks.md is regenerated from all results.
 
     python benchmarks/bench_metaworld.py --tasks door-open-v3 reach-v3 assembly-v3 \
         --policies dp3 diffusion --steps 1500 --eval-episodes 20
+    # a variant of the recipe, kept apart from the default runs:
+    python benchmarks/bench_metaworld.py --tasks door-open-v3 --policies dp3 \
+        --variant ref-lr --policy-args=--policy.scheduler_decay_steps=21000
 """
 
 from __future__ import annotations
@@ -63,21 +67,22 @@ def evaluate(ckpt: Path, task: str, eval_dir: Path, log: Path, a, extra: list[st
     }
 
 
-def record(task: str, demos: int, out: Path) -> tuple[Path, Path]:
-    root, pc_root = out / "dataset", out / "dataset_pc"
+def record(task: str, demos: int, out: Path, post_success_steps: int = 10) -> tuple[Path, Path]:
+    tag = "" if post_success_steps == 10 else f"_ps{post_success_steps}"
+    root, pc_root = out / f"dataset{tag}", out / f"dataset{tag}_pc"
     if not (root / "meta" / "info.json").exists():
         sh([str(BIN / "tamma-record-metaworld"), "--task", task, "--episodes", str(demos), "--root", str(root),
-            "--overwrite"], out / "record.log")
+            "--post-success-steps", str(post_success_steps), "--overwrite"], out / f"record{tag}.log")
     if not (pc_root / "meta" / "info.json").exists():
         edit = [str(BIN / "lerobot-edit-dataset"), f"--repo_id=local/metaworld_{task}", f"--root={root}",
                 f"--new_repo_id=local/metaworld_{task}_pc", f"--new_root={pc_root}",
                 "--operation.type=remove_feature", '--operation.feature_names=["observation.images.corner2"]']
-        sh(edit, out / "edit.log")
+        sh(edit, out / f"edit{tag}.log")
         if (root / "meta" / "pointcloud.json").is_file():  # the cloud camera, for the card and tamma-viz-episode
             shutil.copy(root / "meta" / "pointcloud.json", pc_root / "meta" / "pointcloud.json")
         sh([str(BIN / "tamma-dataset-card"), str(pc_root), "--generator", "lerobot-edit-dataset",
             "--command", shlex.join(["lerobot-edit-dataset", *edit[1:]]), "--license", "apache-2.0",
-            "--description", f"{root} without its video (tamma-record-metaworld demos)"], out / "card.log")
+            "--description", f"{root} without its video (tamma-record-metaworld demos)"], out / f"card{tag}.log")
     return root, pc_root
 
 
@@ -95,35 +100,41 @@ def policy_args(policy: str, task: str, root: Path, pc_root: Path) -> list[str]:
 
 
 def train_eval(policy: str, task: str, root: Path, pc_root: Path, out: Path, a) -> dict:
-    train_dir = out / f"train_{policy}"
-    log = out / f"train_{policy}.log"
+    name = f"{policy}_{a.variant}" if a.variant else policy
+    label = f"{policy} ({a.variant})" if a.variant else policy
+    train_dir = out / f"train_{name}"
+    log = out / f"train_{name}.log"
     ckpt = train_dir / "checkpoints" / "last" / "pretrained_model"
-    row_file = out / f"train_{policy}.json"
+    row_file = out / f"train_{name}.json"
     if a.reuse and row_file.exists() and ckpt.exists():
         base = json.loads(row_file.read_text())  # evaluate an earlier run's checkpoint again
     else:
         if train_dir.exists():
             shutil.rmtree(train_dir)
-        secs = sh([str(BIN / "lerobot-train"), *policy_args(policy, task, root, pc_root), "--policy.device=cpu",
+        secs = sh([str(BIN / "lerobot-train"), *policy_args(policy, task, root, pc_root), *a.policy_args,
+                   "--policy.device=cpu",
                    "--policy.push_to_hub=false", f"--steps={a.steps}", f"--batch_size={a.batch_size}",
                    "--num_workers=0", f"--save_freq={a.steps}", "--log_freq=50", f"--seed={a.seed}",
                    "--wandb.enable=false", f"--output_dir={train_dir}"], log)
         losses = [float(x) for x in re.findall(r"loss:([0-9.]+)", log.read_text())]
         base = {
-            "task": task, "policy": policy, "steps": a.steps, "batch_size": a.batch_size, "demos": a.demos,
+            "task": task, "policy": label, "steps": a.steps, "batch_size": a.batch_size, "demos": a.demos,
+            "post_success_steps": a.post_success_steps,
             "train_s": round(secs, 1), "steps_per_s": round(a.steps / secs, 3),
             "train_peak_rss_gb": PEAK_RSS_GB[str(log)],
             "final_loss": losses[-1] if losses else None, "eval_seed": a.eval_seed,
             "machine": f"{os.cpu_count()} CPU cores ({platform.machine()}), no GPU",
+            **({"train_args": " ".join(a.policy_args)} if a.policy_args else {}),
+            **({"note": a.note} if a.note else {}),
         }
         row_file.write_text(json.dumps(base))
     extra = ["--env.include_pixels=true"] if policy == "diffusion" else []  # the image policy sees the video frames
-    rows = [{**base, **evaluate(ckpt, task, out / f"eval_{policy}", out / f"eval_{policy}.log", a, extra)}]
+    rows = [{**base, **evaluate(ckpt, task, out / f"eval_{name}", out / f"eval_{name}.log", a, extra)}]
     if policy == "dp3" and a.fast_eval:
         # the same checkpoint through the opt-in fast inference path, on the same seeds
         fast = ["--policy.inference_dtype=bfloat16", "--policy.inference_backend=torchscript"]
-        rows.append({**base, "policy": "dp3 bf16+TorchScript inference",
-                     **evaluate(ckpt, task, out / "eval_dp3_fast", out / "eval_dp3_fast.log", a, fast)})
+        rows.append({**base, "policy": f"{label} bf16+TorchScript inference",
+                     **evaluate(ckpt, task, out / f"eval_{name}_fast", out / f"eval_{name}_fast.log", a, fast)})
     return rows
 
 
@@ -170,8 +181,14 @@ def main():
     ap.add_argument("--doc-only", action="store_true", help="rebuild the docs table from --results and exit")
     ap.add_argument("--fast-eval", action="store_true",
                     help="also evaluate each DP3 checkpoint with bf16 + TorchScript inference")
+    ap.add_argument("--variant", default="", help="name of a recipe variant: its own run folders and table rows")
+    ap.add_argument("--policy-args", nargs="*", default=[],
+                    help="extra lerobot-train arguments of the variant, e.g. --policy-args=--policy.x=1")
+    ap.add_argument("--post-success-steps", type=int, default=10,
+                    help="demo steps kept after the first success (200: whole episodes, as the DP3 authors record)")
+    ap.add_argument("--note", default="", help="a note for the table rows of this run")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_metaworld"))
-    ap.add_argument("--results", default=str(REPO / "runs" / "bench_metaworld" / "results.jsonl"),
+    ap.add_argument("--results", default=str(REPO / "benchmarks" / "results" / "bench_metaworld.jsonl"),
                     help="JSON lines shared by all runs; docs/benchmarks.md's table is rebuilt from it")
     a = ap.parse_args()
     out = Path(a.out)
@@ -187,7 +204,7 @@ def main():
         task_dir = out / task
         task_dir.mkdir(exist_ok=True)
         bar.set_postfix_str(f"{task}: record")
-        root, pc_root = record(task, a.demos, task_dir)
+        root, pc_root = record(task, a.demos, task_dir, a.post_success_steps)
         bar.update(1)
         for policy in a.policies:
             bar.set_postfix_str(f"{task}: train + eval {policy}")

@@ -139,6 +139,35 @@ def test_ema_follows_reference_schedule():
     assert int(policy.ema_step) == 2
 
 
+def _lrs(cfg: DP3Config, num_training_steps: int, at: list[int]) -> list[float]:
+    opt = torch.optim.AdamW([torch.nn.Parameter(torch.zeros(1))], lr=cfg.optimizer_lr)
+    sched = cfg.get_scheduler_preset().build(opt, num_training_steps)
+    out = []
+    for step in range(max(at) + 1):
+        if step in at:
+            out.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    return out
+
+
+def test_scheduler_decays_over_steps_or_the_reference_length():
+    import math
+
+    # Default: warm-up 500, cosine to zero at lerobot-train's --steps.
+    warm, mid, end = _lrs(DP3Config(preset="simple"), 1500, [250, 1000, 1500])
+    assert warm == pytest.approx(0.5e-4)
+    assert mid == pytest.approx(0.5e-4 * (1 + math.cos(math.pi * 500 / 1000)))
+    assert end == pytest.approx(0.0, abs=1e-12)
+    # The reference decays over its 3000 epochs: after 1500 steps the rate is still near its peak.
+    cfg = DP3Config(preset="simple", scheduler_decay_steps=36000)
+    (end,) = _lrs(cfg, 1500, [1500])
+    assert end == pytest.approx(0.5e-4 * (1 + math.cos(math.pi * 1000 / 35500)))
+    assert end > 0.99e-4
+    with pytest.raises(ValueError, match="scheduler_decay_steps"):
+        DP3Config(preset="simple", scheduler_decay_steps=0)
+
+
 def test_save_load_round_trip_gives_identical_actions(tmp_path):
     ds = make_tiny_pointcloud_dataset(tmp_path / "ds")
     policy = make_policy()

@@ -108,3 +108,21 @@ def test_cli_rejects_unknown_task(tmp_path, capsys):
 def test_rejects_bad_episode_count(tmp_path, n):
     with pytest.raises(rec.RecordError, match="n_episodes"):
         rec.record_metaworld(TASK, n_episodes=n, root=tmp_path / "ds")
+
+
+def test_post_success_steps_sets_the_demo_length():
+    from tamma_lerobot.envs.metaworld_pc import MetaWorldPointCloudEnv, expert_policy
+
+    env = MetaWorldPointCloudEnv(TASK, episode_length=200, terminate_on_success=False)
+    try:
+        policy = expert_policy(TASK)
+        short = rec._rollout_expert(env, policy, 0, post_success_steps=3, video=False)
+        assert short.success and len(short.frames) == short.first_success_step + 4
+        # 200: the whole episode, as the DP3 authors' recorder keeps it
+        whole = rec._rollout_expert(env, policy, 0, post_success_steps=200, video=False)
+        assert whole.success and len(whole.frames) == 200
+        assert whole.first_success_step == short.first_success_step  # same seed, same expert
+    finally:
+        env.close()
+    with pytest.raises(rec.RecordError, match="post_success_steps"):
+        rec.record_metaworld(TASK, n_episodes=1, root="unused", post_success_steps=-1)

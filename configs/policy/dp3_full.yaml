@@ -14,5 +14,6 @@ use_pc_color: ${lerobot_default:policy,dp3,use_pc_color}
 use_ema: ${lerobot_default:policy,dp3,use_ema}
 optimizer_lr: ${lerobot_default:policy,dp3,optimizer_lr}
 scheduler_warmup_steps: ${lerobot_default:policy,dp3,scheduler_warmup_steps}
+scheduler_decay_steps: ${lerobot_default:policy,dp3,scheduler_decay_steps}   # null: decay over train.steps
 inference_dtype: ${lerobot_default:policy,dp3,inference_dtype}
 inference_backend: ${lerobot_default:policy,dp3,inference_backend}

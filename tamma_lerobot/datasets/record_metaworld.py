@@ -5,7 +5,8 @@
 Episode i of the attempt sequence uses seed ``seed + i``; the expert is deterministic, so the
 same arguments give the same dataset. Only successful episodes are kept (failed ones are
 dropped and a new seed is tried, up to ``3 * n_episodes`` attempts). An episode stops
-``post_success_steps`` steps after the first success, so the demo ends holding the goal.
+``post_success_steps`` steps after the first success, so the demo ends holding the goal;
+``--post-success-steps 200`` keeps the whole 200-step episode, as the DP3 authors' recorder does.
 
 Features: ``observation.pointcloud`` (N, 3) float32 in the MuJoCo world frame (metres),
 ``observation.state`` (9,) float32 (tcp centre, right pad, left pad), ``action`` (4,) float32
@@ -171,6 +172,8 @@ def record_metaworld(
     task = check_task(task)
     if n_episodes < 1:
         raise RecordError(f"n_episodes must be >= 1, got {n_episodes}")
+    if post_success_steps < 0:
+        raise RecordError(f"post_success_steps must be >= 0, got {post_success_steps}")
     repo_id = repo_id or f"local/metaworld_{task}"
     max_attempts = max_attempts or 3 * n_episodes
     root = Path(root)
@@ -256,6 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=int, default=80)
     p.add_argument("--no-video", action="store_true", help="skip the RGB video feature")
     p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --root")
+    p.add_argument("--post-success-steps", type=int, default=10,
+                   help="steps kept after the first success (200: the whole episode, as the DP3 authors record)")
     return p
 
 
@@ -265,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
         summary = record_metaworld(
             args.task, n_episodes=args.episodes, root=args.root, repo_id=args.repo_id, seed=args.seed,
             n_points=args.points, max_attempts=args.max_attempts, fps=args.fps,
-            video=not args.no_video, overwrite=args.overwrite, command=current_command("tamma-record-metaworld", argv),
+            video=not args.no_video, overwrite=args.overwrite, post_success_steps=args.post_success_steps,
+            command=current_command("tamma-record-metaworld", argv),
         )
     except (RecordError, ValueError) as err:
         print(f"tamma-record-metaworld: error: {err}", file=sys.stderr)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from lerobot.configs import NormalizationMode, PolicyFeature
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.optim.optimizers import AdamWConfig
-from lerobot.optim.schedulers import DiffuserSchedulerConfig
+from lerobot.optim.schedulers import DiffuserSchedulerConfig, LRSchedulerConfig
 
 OBS_POINTCLOUD = "observation.pointcloud"
 
@@ -20,6 +20,28 @@ PRESETS: dict[str, tuple[tuple[int, ...], int]] = {
     "full": ((512, 1024, 2048), 2),
     "simple": ((128, 256, 384), 1),
 }
+
+
+@LRSchedulerConfig.register_subclass("dp3_diffuser")
+@dataclass
+class DP3SchedulerConfig(DiffuserSchedulerConfig):
+    """diffusers' schedule (cosine with warm-up) whose decay length can differ from ``--steps``.
+
+    ``num_decay_steps=None`` decays over lerobot-train's ``--steps``. The reference steps its cosine
+    per batch over ``num_epochs`` (3000) epochs: 3000 x 7 batches of 128 = 21k steps on 10 MetaWorld
+    door-open demos, so a 20-minute run of it (~1300 steps) trains at nearly the peak rate
+    throughout; ``num_decay_steps=21000`` reproduces that.
+    """
+
+    num_decay_steps: int | None = None
+
+    def build(self, optimizer, num_training_steps: int):
+        from diffusers.optimization import get_scheduler
+
+        total = self.num_decay_steps if self.num_decay_steps is not None else num_training_steps
+        return get_scheduler(
+            self.name, optimizer=optimizer, num_warmup_steps=self.num_warmup_steps, num_training_steps=total
+        )
 
 
 @PreTrainedConfig.register_subclass("dp3")
@@ -128,11 +150,17 @@ class DP3Config(PreTrainedConfig):
     optimizer_weight_decay: float = 1e-6
     scheduler_name: str = "cosine"
     scheduler_warmup_steps: int = 500
+    # Length of the cosine decay in optimiser steps; None: lerobot-train's --steps (see DP3SchedulerConfig).
+    scheduler_decay_steps: int | None = None
 
     def __post_init__(self):
         super().__post_init__()
         if self.preset not in PRESETS:
             raise ValueError(f"unknown DP3 preset {self.preset!r}: use one of {sorted(PRESETS)}")
+        if self.scheduler_decay_steps is not None and self.scheduler_decay_steps < 1:
+            raise ValueError(
+                f"scheduler_decay_steps must be a positive number of steps or None, got {self.scheduler_decay_steps}"
+            )
         dims, blocks = PRESETS[self.preset]
         if self.down_dims is None:
             self.down_dims = dims
@@ -198,8 +226,12 @@ class DP3Config(PreTrainedConfig):
             weight_decay=self.optimizer_weight_decay,
         )
 
-    def get_scheduler_preset(self) -> DiffuserSchedulerConfig:
-        return DiffuserSchedulerConfig(name=self.scheduler_name, num_warmup_steps=self.scheduler_warmup_steps)
+    def get_scheduler_preset(self) -> DP3SchedulerConfig:
+        return DP3SchedulerConfig(
+            name=self.scheduler_name,
+            num_warmup_steps=self.scheduler_warmup_steps,
+            num_decay_steps=self.scheduler_decay_steps,
+        )
 
     @property
     def observation_delta_indices(self) -> list:

@@ -7,8 +7,11 @@ optimising against the sequential order.
     python benchmarks/bench_tamma.py --episodes 2 --tasks stack pick_place --variants ours
 
 Each run is ``lerobot-eval --policy.type=tamma --env.type=tamma_room --env.task=<task>`` with an
-``--env.episode_log`` whose lines carry the policy's stage report; results go to
-``runs/bench_tamma/results.jsonl`` and the ``bench_tamma`` section of docs/benchmarks.md.
+``--env.episode_log`` whose lines carry the policy's stage report. Each task/variant's episode
+lines are copied to ``benchmarks/results/bench_tamma/<task>_<variant>.jsonl`` (committed, so the
+table survives a fresh clone) and the ``bench_tamma`` section of docs/benchmarks.md is rebuilt from
+them. ``published_2026-12-13.json`` there holds the counts of the first full run, whose episode
+lines were not kept: the table shows them for a task/variant until it is run again.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from docsection import write_section
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
+RESULTS = REPO / "benchmarks" / "results" / "bench_tamma"
 TASKS = ("pick_place", "stack", "pour", "tidy_up", "long")  # long: the four-subscene task (paper's appendix B)
 PAPER = {"pick_place": (9, 8), "stack": (7, 5), "pour": (5, 3), "tidy_up": (7, 5)}  # (Ours, Ours*) out of 10
 BASELINES = {"HomeRobot": (5, 4, 1, 2), "F3RM": (5, 2, 0, 1)}  # the paper's Table 2; none for the long task
@@ -61,6 +65,8 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
     info = json.loads((d / "eval" / "eval_info.json").read_text())
     pc = info["per_group"]["tamma_room"]["pc_success"]
     print(f"{task:10s} {variant:10s} {pc:5.1f}% of {len(rows)} in {time.perf_counter() - t:.0f} s", flush=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"{task}_{variant}.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     return rows
 
 
@@ -79,12 +85,28 @@ def failure_cause(row: dict) -> str:
     return "time limit or not judged a success (the runner finished)"
 
 
+def published(results: dict) -> dict:
+    """Counts of earlier runs whose episode lines were not kept, for the task/variants not run since."""
+    f = RESULTS / "published_2026-12-13.json"
+    if not f.exists():
+        return {}
+    old = json.loads(f.read_text())
+    keep = lambda k: tuple(k.split("/")) not in results  # noqa: E731
+    return {"success": {tuple(k.split("/")): v for k, v in old["success"].items() if keep(k)},
+            "stage": {t: row for t, row in old.get("stage_rows_ours", {}).items() if keep(f"{t}/ours")},
+            "failures": {tuple(k.split("/")): row for k, row in old.get("failure_rows", {}).items() if keep(k)},
+            "sequential": old.get("sequential_rows", []) if keep("stack/ours") and keep("stack/sequential") else []}
+
+
 def _median(xs):
     xs = sorted(x for x in xs if x is not None)
     return xs[len(xs) // 2] if xs else None
 
 
-def table(results: dict, a) -> str:
+def table(results: dict, a, old: dict | None = None) -> str:
+    """Markdown tables from the episode rows; ``old`` (published()) fills what was not run again."""
+    old = old or {}
+    old_success = old.get("success", {})
     lines = ["## TaMMa in the simulated room (lerobot-eval --policy.type=tamma)", "",
              f"`python benchmarks/bench_tamma.py --episodes {a.episodes}` on this 2-core CPU (shared), "
              f"{a.width}x{a.height} wrist camera, {a.scan_views} scan views per table, refine_iters={a.refine_iters}, "
@@ -100,7 +122,7 @@ def table(results: dict, a) -> str:
         def cell(v):
             rows = results.get((t, v))
             if not rows:
-                return "not run"
+                return f"{old_success[(t, v)]} (2026-12-13)" if (t, v) in old_success else "not run"
             return f"{sum(r['success'] for r in rows)}/{len(rows)}"
         if t not in PAPER:  # the long task: the paper shows it run, with no success rate
             lines.append(f"| {t} (four subscenes) | {cell('ours')} | {cell('ours_star')} | {cell('oracle')} | "
@@ -110,18 +132,22 @@ def table(results: dict, a) -> str:
                      f"{PAPER[t][1]}/10 | {BASELINES['HomeRobot'][i]}/10 | {BASELINES['F3RM'][i]}/10 |")
     lines += ["", "Stage wall times (median s per episode, variant `ours`; query/navigation/refinement overlap when "
               "moving while optimising):", "", "| task | memory (scan -> memory, cached) | query | refinement | "
-              "navigation | wait for refinement | planning | first base motion | execution start | sim s |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "navigation | wait for refinement | planning | first base motion | execution start | sim s | "
+              "episode CPU s (instruction to end, incl. simulator) | episode wall s |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in TASKS:
         rows = [r for r in results.get((t, "ours"), []) if r.get("policy")]
         if not rows:
+            if t in old.get("stage", {}):
+                lines.append(old["stage"][t].replace(f"| {t} |", f"| {t} (2026-12-13) |", 1) + " n/m | n/m |")
             continue
         g = lambda k: _median([r["policy"].get("timings_s", {}).get(k) for r in rows])  # noqa: E731
         m = lambda k: _median([r["policy"].get("marks_s", {}).get(k) for r in rows])  # noqa: E731
         f = lambda x: "-" if x is None else f"{x:.1f}"  # noqa: E731
         lines.append(f"| {t} | {f(g('memory'))} | {f(g('query'))} | {f(g('refinement'))} | {f(g('navigation'))} | "
                      f"{f(g('wait_refinement'))} | {f(g('planning'))} | {f(m('first_base_motion'))} | "
-                     f"{f(m('execution_start'))} | {f(_median([r.get('completion_time_s') for r in rows]))} |")
+                     f"{f(m('execution_start'))} | {f(_median([r.get('completion_time_s') for r in rows]))} | "
+                     f"{f(_median([r.get('cpu_s') for r in rows]))} | {f(_median([r.get('wall_s') for r in rows]))} |")
     lines += ["", "Why episodes failed (count per task and variant; from each episode's policy report):", "",
               "| task | variant | failures |", "|---|---|---|"]
     for (t, v), rows in sorted(results.items(), key=lambda kv: (TASKS.index(kv[0][0]), kv[0][1])):
@@ -132,13 +158,15 @@ def table(results: dict, a) -> str:
                 causes[c] = causes.get(c, 0) + 1
         if rows:
             lines.append(f"| {t} | {v} | {'; '.join(f'{k}: {n}' for k, n in sorted(causes.items(), key=lambda kv: -kv[1])) or 'none'} |")
+    for (t, v), row in sorted(old.get("failures", {}).items(), key=lambda kv: (TASKS.index(kv[0][0]), kv[0][1])):
+        lines.append(row.replace(f"| {t} | {v} |", f"| {t} | {v} (2026-12-13) |", 1))
     seq = [(t, results.get((t, "ours")), results.get((t, "sequential"))) for t in TASKS]
     seq = [(t, c, s) for t, c, s in seq if c and s]
     # the same rooms for both orders
     seq = [(t, [r for r in c if r["seed"] in {x["seed"] for x in s}], [r for r in s if r["seed"] in {x["seed"] for x in c}])
            for t, c, s in seq]
     seq = [(t, c, s) for t, c, s in seq if c and s]
-    if seq:
+    if seq or old.get("sequential"):
         lines += ["", "Moving while optimising vs sequential (median over the same seeds): time to first base motion "
                   "and time to the start of execution (s, wall).", "",
                   "| task | first motion, concurrent | first motion, sequential | execution start, concurrent | "
@@ -149,6 +177,7 @@ def table(results: dict, a) -> str:
             ec, es = mc(c, "execution_start"), mc(s, "execution_start")
             ratio = f"{es / ec:.2f}x" if ec and es else "-"
             lines.append(f"| {t} ({len(c)} rooms) | {fc} | {fs} | {ec} | {es} | {ratio} |")
+        lines += [row.replace(" rooms) |", " rooms, 2026-12-13) |", 1) for row in old.get("sequential", [])]
     return "\n".join(lines)
 
 
@@ -178,10 +207,10 @@ def main() -> None:
     # earlier runs of the other tasks/variants stay in the table
     for t in TASKS:
         for v in VARIANTS:
-            log = out / f"{t}_{v}" / "episodes.jsonl"
-            if (t, v) not in results and log.exists():
-                results[(t, v)] = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
-    text = table(results, a)
+            for log in (RESULTS / f"{t}_{v}.jsonl", out / f"{t}_{v}" / "episodes.jsonl"):
+                if (t, v) not in results and log.exists():
+                    results[(t, v)] = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+    text = table(results, a, published(results))
     print(text)
     if not a.no_doc:
         write_section("bench_tamma", text)

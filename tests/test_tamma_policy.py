@@ -194,6 +194,9 @@ def test_lerobot_eval_runs_the_tamma_policy_on_perception_only(tmp_path):
     assert rep["world"] == "perception" and rep["instruction"] == rec["instruction"]
     assert rep["task"]["kind"] == "stack" and rep["task"]["object"].endswith(tuple("0123456789"))
     assert {"memory", "query", "refinement", "navigation"} <= set(rep["timings_s"])
+    # the episode's cost from the instruction on: process CPU (all threads) and wall time
+    assert rec["wall_s"] > 0 and rec["cpu_s"] > 0
+    assert rec["wall_s"] >= rep["timings_s"]["query"]
     from tamma_lerobot.sim.tamma_room import TammaRoomSim
 
     with TammaRoomSim(seed=0, width=64, height=48) as sim:

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import functools
 import json
+import time
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -185,7 +186,11 @@ class TammaRoomEnv(gym.Env):
             for v in views:
                 v.depth = noisy_depth(self.sim, v, self._rng).astype(np.float32)
         rigs.publish(self.rig, "scan", {"key": f"{self.layout}/{self.sim.episode_seed}", "views": views})
-        return self._observation(), self._info(False)
+        obs = self._observation()
+        # the instruction is given now: CPU and wall time of the episode count from here (the scan is
+        # the robot's own recording, and the memory built from it is cached)
+        self._clock0 = (time.process_time(), time.perf_counter())
+        return obs, self._info(False)
 
     def _info(self, success: bool) -> dict:
         return {"is_success": success, "task": json.dumps(self.task), "instruction": self._instruction,
@@ -234,6 +239,9 @@ class TammaRoomEnv(gym.Env):
         rec = {"task_kind": self.task_kind, "seed": self._seed, "room_seed": self.sim.episode_seed,
                "task": self.task, "instruction": self._instruction, "success": success, "steps": self._steps,
                "completion_time_s": self._completion, "noise": self.noise}
+        if getattr(self, "_clock0", None):  # process CPU (all threads: policy, planners, simulator) and wall
+            rec["cpu_s"] = round(time.process_time() - self._clock0[0], 1)
+            rec["wall_s"] = round(time.perf_counter() - self._clock0[1], 1)
         policy_report = rigs.get(self.rig, "policy_report")
         if policy_report:
             rec["policy"] = policy_report

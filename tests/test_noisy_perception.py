@@ -126,6 +126,9 @@ def test_a_cup_seen_from_one_side_is_scored_on_its_fitted_circle():
     arc = _arc(0.3, -0.2, 0.036, -2.2, -0.9)  # 75 deg of its wall: a thin crescent in xy
     f = shape_features(arc, 0.75)
     assert f["width"] < 0.03 and abs(f["diameter"] - 0.072) < 0.004
+    # the fitted circle's centre is the cup's axis; the crescent's rectangle is ~3 cm off it
+    assert math.dist((f["circle_x"], f["circle_y"]), (0.3, -0.2)) < 0.004
+    assert math.dist((f["cx"], f["cy"]), (0.3, -0.2)) > 0.02
     scores, _ = category_scores(f)
     assert max(scores, key=scores.get) in ("cup", "mug"), scores
     # without the circle the crescent's box is a cube's
@@ -134,6 +137,29 @@ def test_a_cup_seen_from_one_side_is_scored_on_its_fitted_circle():
     # a box's corners are not a handle, and a box has no fitted diameter
     fb = shape_features(_box(0, 0, 0.30, 0.22, 0.12, n=3000), 0.75)
     assert fb["handle"] == 0.0 and fb["diameter"] == 0.0
+
+
+def test_a_cup_seen_from_one_side_only_is_one_instance_at_its_axis():
+    """pick_place seed 107 with noise (as bench_tamma): every scan view sees the blue cup from one side;
+    its fused points are a crescent 1.8 cm wide, which the furniture-edge filter used to drop."""
+    from tamma_lerobot import rig as rigs
+    from tamma_lerobot.envs.tamma_room import TammaRoomEnv
+
+    env = TammaRoomEnv(task="pick_place", width=160, height=120, scan_views=12, room_views=0, noise=True,
+                       rig="test_cup_one_side")
+    try:
+        env.reset(seed=107)
+        cup = next(o for o in env.sim.ground_truth_objects() if o["name"] == "blue_cup")
+        views = [v for v in rigs.get("test_cup_one_side", "scan")["views"] if v.subscene == cup["table"]]
+        sem = build_semantics(views, ClassicalSegmenter())
+    finally:
+        env.close()
+    near = [i for i in sem.instances if math.dist(i.centre[:2], cup["centre"][:2]) < 0.05]
+    assert len(near) == 1, [(i.colour, i.category, i.centre) for i in near]
+    inst = near[0]
+    assert (inst.colour, inst.category) == ("blue", "cup")
+    assert math.dist(inst.centre[:2], cup["centre"][:2]) < 0.015
+    assert abs(inst.extent[1] - 0.072) < 0.015  # its diameter, not the crescent's width
 
 
 def test_fine_cube_poses_from_the_completed_views_under_noise():

@@ -21,7 +21,9 @@ Per instance:
 
 - **points**: the union of its masks' points on a ``voxel_m`` grid, keeping the voxels seen in at
   least two of its views (one-view strays are dropped) once it has four views or more.
-- **centre**: the centre of the footprint's minimum-area rectangle in xy; z halfway between its
+- **centre**: the centre of the footprint's minimum-area rectangle in xy (of a round body seen from
+  one side only, whose points are an arc: the centre of the circle fitted to it, and the circle's
+  diameter as its extent); z halfway between its
   support surface (the median support height of its masks; the lowest points when none is known)
   and its top. This is the bounding-box centre of ``ground_truth_objects``, up to what the views
   saw. **extent**: (length, width, height) of that rectangle and height, ``yaw`` its direction.
@@ -54,6 +56,7 @@ from tamma_lerobot.perception.segmentation.base import (
     normalise_scores,
 )
 from tamma_lerobot.perception.segmentation.classical import (
+    ROUND as ROUND_CATEGORIES,
     category_scores,
     colour_name,
     colour_scores,
@@ -442,6 +445,7 @@ def fuse_views(
             and inst.extent[0] <= max_length_m
         ):
             built.append((inst, tr))
+    built = _join_arcs(built, views, segmentations, shape_category, geometry_weight, aim_pts, assign)
     built.sort(
         key=lambda it: (
             str(it[0].subscene),
@@ -469,6 +473,12 @@ def fuse_views(
         images.append(img)
     subs = {k: {"centre": tuple(float(x) for x in v), "n_views": len(aims[k])} for k, v in aim_pts.items()}
     return SceneSemantics(instances, images, list(segmentations) if keep_segmentations else [], subs)
+
+
+# a round body whose footprint is narrower than this fraction of its fitted diameter was seen from
+# one side (at most half of it: width <= 0.5 diameter, plus noise)
+ARC_WIDTH = 0.6
+ARC_MAX_DIAMETER = 0.24  # the catalogue's largest round body is the 22 cm plate; a wider "circle" is a box's side
 
 
 def _build_instance(
@@ -527,6 +537,13 @@ def _build_instance(
     base = support if support is not None else float(np.percentile(pts[:, 2], 0.5))
     height = feat["height"]
     centre = np.array([feat["cx"], feat["cy"], base + height / 2.0])
+    extent = np.array([feat["length"], feat["width"], height])
+    dia = float(feat.get("diameter", 0.0))
+    if 0 < dia <= ARC_MAX_DIAMETER and category in ROUND_CATEGORIES and feat["width"] < ARC_WIDTH * dia:
+        # a round body seen from one side only: its points are an arc, whose rectangle is a thin
+        # strip off the axis; the fitted circle gives the footprint and the centre
+        centre[:2] = (feat["circle_x"], feat["circle_y"])
+        extent[:2] = (max(feat["length"], dia), dia)
     # subscene: the table whose views saw it most (far sightings count a quarter)
     votes: dict[str, float] = {}
     for v in tr.views():
@@ -551,7 +568,7 @@ def _build_instance(
         colour_name(col),
         centre,
         pts,
-        np.array([feat["length"], feat["width"], height]),
+        extent,
         subscene,
         n_views,
         {"category": cat, "colour": col, "confidence": conf, "view_category": view_cat, "shape": feat},
@@ -561,6 +578,36 @@ def _build_instance(
         cols,
         sorted(tr.views()),
     )
+
+
+def _join_arcs(built, views, segs, shape_category, geometry_weight, aim_pts, assign) -> list:
+    """Two round instances whose fitted circles share a centre are two sides of one body that no
+    view saw whole (their points do not overlap, so the track merge kept them apart): join them.
+    Two real round objects cannot stand with their axes closer than ~30 % of a diameter."""
+    joined = True
+    while joined:
+        joined = False
+        for a in range(len(built)):
+            ia, ta = built[a]
+            da = float(ia.scores["shape"].get("diameter", 0.0))
+            if ia.category not in ROUND_CATEGORIES or not 0 < da <= ARC_MAX_DIAMETER:
+                continue
+            for b in range(a + 1, len(built)):
+                ib, tb = built[b]
+                db = float(ib.scores["shape"].get("diameter", 0.0))
+                if ib.category not in ROUND_CATEGORIES or not 0 < db <= ARC_MAX_DIAMETER:
+                    continue
+                if math.dist(ia.centre[:2], ib.centre[:2]) > max(0.015, 0.3 * min(da, db)):
+                    continue
+                _merge_into(ta, tb, assign)
+                inst = _build_instance(ta, views, segs, shape_category, geometry_weight, aim_pts)
+                built[a] = (inst if inst is not None else ia, ta)
+                built.pop(b)
+                joined = True
+                break
+            if joined:
+                break
+    return built
 
 
 def build_semantics(views, segmenter=None, completer=None, **fuse_kwargs) -> SceneSemantics:

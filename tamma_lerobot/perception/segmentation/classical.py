@@ -145,7 +145,9 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     and ``yaw`` (minimum-area rectangle of the xy points), ``height`` above ``support_z`` (the lowest
     point when None), ``fill`` (convex footprint area / rectangle area), ``hollow`` (how much lower the
     middle of the footprint is than its rim, or empty: an open container), ``handle`` (a bump sticking
-    out of an otherwise round body) and the rectangle's centre ``cx``, ``cy``."""
+    out of an otherwise round body), ``diameter`` and centre ``circle_x``, ``circle_y`` of a circle
+    fitted to a round body (0 and the rectangle's centre when none fits), and the rectangle's centre
+    ``cx``, ``cy``."""
     p = np.asarray(points, np.float64)
     if len(p) < 5:
         return {
@@ -195,7 +197,7 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     q = p[band, :2] if band.sum() >= 10 else p[:, :2]
     # a round body (most points on the circle) gives its diameter even when only an arc of it was
     # seen; a handle only counts on a round body (a box's corners stick out of any circle)
-    handle, diameter = 0.0, 0.0
+    handle, diameter, ox, oy = 0.0, 0.0, float(cx), float(cy)
     circ = _fit_circle(q)
     if circ is not None:
         (ox, oy), r_fit = circ
@@ -204,6 +206,8 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
         if on_circle >= 0.6 and 0.01 <= r_fit <= 0.2:
             diameter = 2.0 * r_fit
             handle = float(np.clip((dist > r_fit + 0.01).mean() / 0.04, 0.0, 1.0))
+        else:
+            ox, oy = float(cx), float(cy)
     return {
         "length": float(length),
         "width": float(width),
@@ -212,6 +216,8 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
         "hollow": hollow,
         "handle": handle,
         "diameter": diameter,
+        "circle_x": float(ox),  # the fitted circle's centre (the rectangle's when no circle fits)
+        "circle_y": float(oy),
         "cx": float(cx),
         "cy": float(cy),
         "yaw": float(yaw),

@@ -8,12 +8,14 @@ out: runs/demo
 record:
   episodes: 10
   seed: 0
+  post_success_steps: 200   # whole 200-step episodes, as the DP3 authors record (10: stop soon after success)
 
 train:
   preset: simple          # Simple DP3 (7.4 M parameters); "full" is the 255 M reference U-Net
   device: cpu             # "cuda" where available
   steps: 1500
   batch_size: 128
+  scheduler_decay_steps: 48000  # the reference's cosine over 3000 epochs of these demos (null: over `steps`)
   num_workers: 0
   log_freq: 50
   seed: 0

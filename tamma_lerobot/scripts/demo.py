@@ -59,6 +59,7 @@ def record(cfg, out: Path) -> Path:
         repo_id=cfg.repo_id,
         seed=cfg.record.seed,
         n_points=cfg.n_points,
+        post_success_steps=int(cfg.record.get("post_success_steps", 10)),
     )
     return root
 
@@ -107,6 +108,7 @@ def train(cfg, out: Path, repo_id: str, dataset_root: Path) -> Path:
         f"--policy.device={t.device}",
         "--policy.push_to_hub=false",
         f"--policy.num_inference_steps={t.num_inference_steps}",
+        *([f"--policy.scheduler_decay_steps={t.scheduler_decay_steps}"] if t.get("scheduler_decay_steps") else []),
         f"--dataset.repo_id={repo_id}",
         f"--dataset.root={dataset_root}",
         f"--steps={t.steps}",

@@ -10,7 +10,7 @@ docs/benchmarks.md is regenerated from all results.
         --policies dp3 diffusion --steps 1500 --eval-episodes 20
     # a variant of the recipe, kept apart from the default runs:
     python benchmarks/bench_metaworld.py --tasks door-open-v3 --policies dp3 \
-        --variant ref-lr --policy-args=--policy.scheduler_decay_steps=21000
+        --variant ref-demos-lr --post-success-steps 200 --policy-args=--policy.scheduler_decay_steps=48000
 """
 
 from __future__ import annotations

@@ -28,9 +28,9 @@ class DP3SchedulerConfig(DiffuserSchedulerConfig):
     """diffusers' schedule (cosine with warm-up) whose decay length can differ from ``--steps``.
 
     ``num_decay_steps=None`` decays over lerobot-train's ``--steps``. The reference steps its cosine
-    per batch over ``num_epochs`` (3000) epochs: 3000 x 7 batches of 128 = 21k steps on 10 MetaWorld
-    door-open demos, so a 20-minute run of it (~1300 steps) trains at nearly the peak rate
-    throughout; ``num_decay_steps=21000`` reproduces that.
+    per batch over ``num_epochs`` (3000) epochs: 3000 x 16 batches of 128 = 48k steps on 10 whole
+    200-step MetaWorld demos, so a 20-minute run of it (~1300 steps) trains at nearly the peak rate
+    throughout; ``num_decay_steps=48000`` reproduces that.
     """
 
     num_decay_steps: int | None = None

@@ -118,6 +118,7 @@ class TammaRoomEnv(gym.Env):
         self._max_episode_steps = int(episode_length or TASK_SECONDS[task] * control_hz)
         self.noise, self.scan_views, self.room_views, self.rig = noise, scan_views, room_views, rig
         self.episode_log = episode_log
+        self._clock0: tuple[float, float] | None = None  # (process CPU s, wall s) when the instruction was given
         self.max_relative_target, self.max_tcp_speed_mps = max_relative_target, max_tcp_speed_mps
         self._kin = PandaKinematics()
         self.render_mode = "rgb_array"
@@ -239,7 +240,7 @@ class TammaRoomEnv(gym.Env):
         rec = {"task_kind": self.task_kind, "seed": self._seed, "room_seed": self.sim.episode_seed,
                "task": self.task, "instruction": self._instruction, "success": success, "steps": self._steps,
                "completion_time_s": self._completion, "noise": self.noise}
-        if getattr(self, "_clock0", None):  # process CPU (all threads: policy, planners, simulator) and wall
+        if self._clock0 is not None:  # process CPU (all threads: policy, planners, simulator) and wall
             rec["cpu_s"] = round(time.process_time() - self._clock0[0], 1)
             rec["wall_s"] = round(time.perf_counter() - self._clock0[1], 1)
         policy_report = rigs.get(self.rig, "policy_report")

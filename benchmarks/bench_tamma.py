@@ -43,7 +43,7 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
     if log.exists() and not a.force:
         rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
         if len(rows) >= a.episodes:
-            return rows[: a.episodes]
+            return _keep(task, variant, rows[: a.episodes])
     if d.exists():
         import shutil
 
@@ -65,6 +65,11 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
     info = json.loads((d / "eval" / "eval_info.json").read_text())
     pc = info["per_group"]["tamma_room"]["pc_success"]
     print(f"{task:10s} {variant:10s} {pc:5.1f}% of {len(rows)} in {time.perf_counter() - t:.0f} s", flush=True)
+    return _keep(task, variant, rows)
+
+
+def _keep(task: str, variant: str, rows: list[dict]) -> list[dict]:
+    """The episode lines of a task/variant, copied into the repository's results folder."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"{task}_{variant}.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     return rows

@@ -27,18 +27,12 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import numpy as np  # noqa: E402
 
+from bench_segmentation import parse_seeds  # noqa: E402  (seed lists such as 100-109 or 1,3,5-7)
 from docsection import write_section  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results" / "bench_tamma_perception.jsonl"
 ROLES = ("object", "target", "into")
-
-
-def parse_seeds(s: str) -> list[int]:
-    if "-" in s:
-        a, b = s.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(x) for x in s.split(",") if x]
 
 
 def one_room(kind: str, seed: int, a, cache: Path) -> dict:

@@ -197,17 +197,15 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     q = p[band, :2] if band.sum() >= 10 else p[:, :2]
     # a round body (most points on the circle) gives its diameter even when only an arc of it was
     # seen; a handle only counts on a round body (a box's corners stick out of any circle)
-    handle, diameter, ox, oy = 0.0, 0.0, float(cx), float(cy)
+    handle, diameter, circle_xy = 0.0, 0.0, (float(cx), float(cy))
     circ = _fit_circle(q)
     if circ is not None:
         (ox, oy), r_fit = circ
         dist = np.hypot(q[:, 0] - ox, q[:, 1] - oy)
         on_circle = float((np.abs(dist - r_fit) < max(0.003, 0.04 * r_fit)).mean())
         if on_circle >= 0.6 and 0.01 <= r_fit <= 0.2:
-            diameter = 2.0 * r_fit
+            diameter, circle_xy = 2.0 * r_fit, (float(ox), float(oy))
             handle = float(np.clip((dist > r_fit + 0.01).mean() / 0.04, 0.0, 1.0))
-        else:
-            ox, oy = float(cx), float(cy)
     return {
         "length": float(length),
         "width": float(width),
@@ -216,8 +214,8 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
         "hollow": hollow,
         "handle": handle,
         "diameter": diameter,
-        "circle_x": float(ox),  # the fitted circle's centre (the rectangle's when no circle fits)
-        "circle_y": float(oy),
+        "circle_x": circle_xy[0],  # the fitted circle's centre (the rectangle's when no circle fits)
+        "circle_y": circle_xy[1],
         "cx": float(cx),
         "cy": float(cy),
         "yaw": float(yaw),

@@ -120,6 +120,18 @@ def test_fragments_of_one_object_merge_and_neighbours_do_not():
     cube = _box(0.0, 0.0, 0.045, 0.045, 0.045, seed=3)
     cube[:, :2] += (np.array([0.15 + 0.05 + 0.0225, 0.0]) @ R.T)
     assert not _inside_small(_track(cube), _track(body))
+    # a basket seen as two L-shaped pieces (two walls each, the noise broke the corners between
+    # them): the smaller piece's centre lies outside the bigger one's hull, but together they
+    # span only the basket's rectangle (tidy_up seed 102 of bench_tamma_perception)
+    big = np.concatenate([_box(0, -0.105, 0.30, 0.01, 0.12, seed=4), _box(-0.145, 0, 0.01, 0.22, 0.12, seed=5)])
+    small = np.concatenate([_box(0.04, 0.105, 0.22, 0.01, 0.12, seed=6), _box(0.145, 0.02, 0.01, 0.18, 0.12, seed=7)])
+    big[:, :2], small[:, :2] = big[:, :2] @ R.T, small[:, :2] @ R.T
+    assert _inside_small(_track(small), _track(big))
+    # ... but an L of another colour, or one that sticks out of the basket's rectangle, is not part of it
+    assert not _inside_small(_track(small, rgb=(30, 30, 200)), _track(big))
+    out = small.copy()
+    out[:, :2] += np.array([0.08, 0.0]) @ R.T
+    assert not _inside_small(_track(out), _track(big))
 
 
 def test_a_cup_seen_from_one_side_is_scored_on_its_fitted_circle():

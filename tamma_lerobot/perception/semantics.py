@@ -273,9 +273,11 @@ def _fragments_of_one(tracks: list[_Track], hits, pts: np.ndarray, dist: float) 
 def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union_m: float = 0.16,
                   max_container_m: float = 0.35, max_piece_union_m: float = 0.11, join_m: float = 0.015) -> bool:
     """Two pieces of one object: they come within ``join_m`` and together are no wider than
-    ``max_piece_union_m``; or the smaller one's centre lies inside the bigger one's footprint and
+    ``max_piece_union_m``; or together they span no more than the bigger one's minimum-area
+    rectangle (within 10 %) and no more than the largest container; or the smaller one's centre lies
+    inside the bigger one's footprint and
     together they are no wider than a small object (``max_union_m``), or no wider than the largest
-    container and the centre is inside the bigger one's convex xy hull. Either way both have the same
+    container and the centre is inside the bigger one's convex xy hull. Always both have the same
     colour name. (Noisy depth splits a cup's near and far walls
     into two instances; two real objects cannot stand with one's centre inside the other's footprint,
     and the scan sees the room before anything is put into a container.)"""
@@ -294,6 +296,12 @@ def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union
     # joining distance somewhere, and together no wider than a mug
     if union <= max_piece_union_m and np.isfinite(big.near(small.centres(), join_m)).any():
         return True
+    # inside the bigger one's footprint rectangle (the union's rectangle is the bigger one's): two
+    # walls of a basket seen apart from the other two, whose corners neither piece's hull holds
+    if union <= max_container_m:
+        _, (bw, bh), _ = cv2.minAreaRect(big.centres()[:, :2].astype(np.float32))
+        if w * h <= 1.1 * bw * bh + 1e-6:
+            return True
     if (c[:2] < big.lo[:2] - margin_m).any() or (c[:2] > big.hi[:2] + margin_m).any():
         return False
     if union <= max_union_m:

@@ -132,6 +132,17 @@ def test_fragments_of_one_object_merge_and_neighbours_do_not():
     out = small.copy()
     out[:, :2] += np.array([0.08, 0.0]) @ R.T
     assert not _inside_small(_track(out), _track(big))
+    # a basket as two L-shaped pieces that meet at the middle of its right wall: the union is wider
+    # than either piece's rectangle and neither centre lies in the other's hull, but both are thin
+    # walls that touch
+    front = np.concatenate([_box(0, -0.105, 0.30, 0.01, 0.12, seed=8), _box(0.145, -0.05, 0.01, 0.10, 0.12, seed=9)])
+    back = np.concatenate([_box(0, 0.105, 0.30, 0.01, 0.12, seed=10), _box(0.145, 0.055, 0.01, 0.10, 0.12, seed=11)])
+    front[:, :2], back[:, :2] = front[:, :2] @ R.T, back[:, :2] @ R.T
+    assert _inside_small(_track(front), _track(back))
+    # a solid object of the basket's colour touching its wall is not a wall of it
+    block = _box(0, -0.105 - 0.005 - 0.03 - 0.004, 0.09, 0.06, 0.03, seed=12)
+    block[:, :2] = block[:, :2] @ R.T
+    assert not _inside_small(_track(block), _track(front))
 
 
 def test_a_cup_seen_from_one_side_is_scored_on_its_fitted_circle():

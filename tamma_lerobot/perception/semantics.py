@@ -271,10 +271,13 @@ def _fragments_of_one(tracks: list[_Track], hits, pts: np.ndarray, dist: float) 
 
 
 def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union_m: float = 0.16,
-                  max_container_m: float = 0.35, max_piece_union_m: float = 0.11, join_m: float = 0.015) -> bool:
+                  max_container_m: float = 0.35, max_piece_union_m: float = 0.11, join_m: float = 0.015,
+                  max_container_width_m: float = 0.25, max_wall_fill: float = 0.62) -> bool:
     """Two pieces of one object: they come within ``join_m`` and together are no wider than
     ``max_piece_union_m``; or together they span no more than the bigger one's minimum-area
-    rectangle (within 10 %) and no more than the largest container; or the smaller one's centre lies
+    rectangle (within 10 %) and no more than the largest container; or both are thin walls (convex
+    footprint filling less than ``max_wall_fill`` of its rectangle) that touch and together fit the
+    largest container (``max_container_m`` x ``max_container_width_m``); or the smaller one's centre lies
     inside the bigger one's footprint and
     together they are no wider than a small object (``max_union_m``), or no wider than the largest
     container and the centre is inside the bigger one's convex xy hull. Always both have the same
@@ -301,6 +304,12 @@ def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union
     if union <= max_container_m:
         _, (bw, bh), _ = cv2.minAreaRect(big.centres()[:, :2].astype(np.float32))
         if w * h <= 1.1 * bw * bh + 1e-6:
+            return True
+    # walls of one container seen apart: two open, thin-walled pieces (their footprints fill little
+    # of their rectangles) that touch, and together no bigger than the largest container
+    if (union <= max_container_m and min(w, h) <= max_container_width_m
+            and np.isfinite(big.near(small.centres(), join_m)).any()):
+        if max(shape_features(t.centres())["fill"] for t in (small, big)) < max_wall_fill:
             return True
     if (c[:2] < big.lo[:2] - margin_m).any() or (c[:2] > big.hi[:2] + margin_m).any():
         return False

@@ -32,7 +32,7 @@ from tamma_lerobot.sim.tamma_room.oracle import SMALL_CATEGORIES as SMALL
 from .runner import WorldModel, _T, template_spec
 
 logger = logging.getLogger(__name__)
-SEMANTICS_VERSION = 6  # bump when segmentation or fusion changes: cached semantics are rebuilt
+SEMANTICS_VERSION = 7  # bump when segmentation or fusion changes: cached semantics are rebuilt
 
 
 def _obj_name(inst) -> str:

@@ -34,7 +34,9 @@ PAPER = {"pick_place": (9, 8), "stack": (7, 5), "pour": (5, 3), "tidy_up": (7, 5
 BASELINES = {"HomeRobot": (5, 4, 1, 2), "F3RM": (5, 2, 0, 1)}  # the paper's Table 2; none for the long task
 VARIANTS = {"ours": ["--policy.depth_completion=shape_prior"], "ours_star": ["--policy.depth_completion=none"],
             "sequential": ["--policy.depth_completion=shape_prior", "--policy.concurrent=false"],
-            "oracle": ["--policy.world=oracle"]}
+            "oracle": ["--policy.world=oracle"],
+            # the same policy on a denser scan: 16 views per table instead of --scan-views
+            "ours_16views": ["--policy.depth_completion=shape_prior", "--env.scan_views=16"]}
 
 
 def run(task: str, variant: str, a, out: Path) -> list[dict]:
@@ -51,7 +53,8 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
     d.mkdir(parents=True)
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     cmd = [BIN / "lerobot-eval", "--policy.type=tamma", "--env.type=tamma_room", f"--env.task={task}",
-           f"--env.width={a.width}", f"--env.height={a.height}", f"--env.scan_views={a.scan_views}",
+           f"--env.width={a.width}", f"--env.height={a.height}",
+           *([] if any(x.startswith("--env.scan_views=") for x in VARIANTS[variant]) else [f"--env.scan_views={a.scan_views}"]),
            "--env.room_views=0", f"--env.noise={str(a.noise).lower()}", f"--env.episode_log={log}",
            f"--policy.refine_iters={a.refine_iters}", f"--policy.cache_dir={out / 'cache'}",
            f"--eval.n_episodes={a.episodes}", "--eval.batch_size=1", "--eval.use_async_envs=false",
@@ -120,9 +123,10 @@ def table(results: dict, a, old: dict | None = None) -> str:
              "paper's numbers are real-robot trials out of 10. *ours*: `--policy.depth_completion=shape_prior` "
              "(glass found as depth holes and completed before fusion, fine poses from the completed scan views); "
              "*ours\\**: `--policy.depth_completion=none` (glass stays unseen, no completion before the pose); "
-             "*oracle poses*: `--policy.world=oracle`, the same runner on ground-truth poses.", "",
-             "| task | ours (with depth completion) | ours* (without) | oracle poses (upper bound) | paper ours / ours* | "
-             "HomeRobot | F3RM |", "|---|---|---|---|---|---|---|"]
+             "*oracle poses*: `--policy.world=oracle`, the same runner on ground-truth poses; *ours, 16 views*: "
+             "`--variants ours_16views`, ours on a scan of 16 views per table.", "",
+             "| task | ours (with depth completion) | ours, 16 views | ours* (without) | oracle poses (upper bound) | "
+             "paper ours / ours* | HomeRobot | F3RM |", "|---|---|---|---|---|---|---|---|"]
     for i, t in enumerate(TASKS):
         def cell(v):
             rows = results.get((t, v))
@@ -130,10 +134,11 @@ def table(results: dict, a, old: dict | None = None) -> str:
                 return f"{old_success[(t, v)]} (2026-12-13)" if (t, v) in old_success else "not run"
             return f"{sum(r['success'] for r in rows)}/{len(rows)}"
         if t not in PAPER:  # the long task: the paper shows it run, with no success rate
-            lines.append(f"| {t} (four subscenes) | {cell('ours')} | {cell('ours_star')} | {cell('oracle')} | "
-                         "demonstrated, no rate | - | - |")
+            lines.append(f"| {t} (four subscenes) | {cell('ours')} | {cell('ours_16views')} | {cell('ours_star')} | "
+                         f"{cell('oracle')} | demonstrated, no rate | - | - |")
             continue
-        lines.append(f"| {t} | {cell('ours')} | {cell('ours_star')} | {cell('oracle')} | {PAPER[t][0]}/10 / "
+        lines.append(f"| {t} | {cell('ours')} | {cell('ours_16views')} | {cell('ours_star')} | {cell('oracle')} | "
+                     f"{PAPER[t][0]}/10 / "
                      f"{PAPER[t][1]}/10 | {BASELINES['HomeRobot'][i]}/10 | {BASELINES['F3RM'][i]}/10 |")
     lines += ["", "Stage wall times (median s per episode, variant `ours`; query/navigation/refinement overlap when "
               "moving while optimising):", "", "| task | memory (scan -> memory, cached) | query | refinement | "

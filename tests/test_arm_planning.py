@@ -193,6 +193,34 @@ def test_cartesian_line_and_blended_trajectory(planner):
         planner.plan_cartesian(q0, T1)
 
 
+def test_cartesian_escape_leaves_the_start_contact_and_nothing_else(planner):
+    # a hand inside the walls of a (perceived) basket after releasing into it: the retreat upwards
+    q0 = planner.ik(pose(0.45, 0.0, 0.10))
+    T0 = planner.fk(q0)
+    planner.add_box("basket_wall", (0.30, 0.01, 0.12), pose(0.45, 0.0, 0.08, np.eye(3)))
+    assert planner.collision_pairs(q0) and all("basket_wall" in pr for pr in planner.collision_pairs(q0))
+    T_up = T0.copy()
+    T_up[2, 3] += 0.20
+    with pytest.raises(PlanningFailed, match="start configuration in collision"):
+        planner.plan_cartesian(q0, T_up)
+    path = planner.plan_cartesian(q0, T_up, escape_start=True)
+    assert np.allclose(planner.fk(path.waypoints[-1])[:3, 3], T_up[:3, 3], atol=1e-3)
+    free = [not planner.in_collision(q) for q in path.waypoints]
+    k = free.index(True)
+    assert all(free[k:])  # once out, it stays out
+    assert planner.fk(path.waypoints[k])[2, 3] - T0[2, 3] < 0.15
+    # escaping into something new fails, naming it
+    planner.add_box("shelf", (0.3, 0.3, 0.02), pose(0.45, 0.0, 0.24, np.eye(3)))
+    with pytest.raises(PlanningFailed, match="shelf"):
+        planner.plan_cartesian(q0, T_up, escape_start=True)
+    planner.remove("shelf")
+    # sliding along the wall instead of leaving it: still in contact after escape_max_m
+    T_side = T0.copy()
+    T_side[0, 3] += 0.10
+    with pytest.raises(PlanningFailed, match="still touching"):
+        planner.plan_cartesian(q0, T_side, escape_start=True, escape_max_m=0.05)
+
+
 def test_start_and_goal_in_collision_are_named(planner):
     T_tcp = planner.fk(READY)
     planner.add_box("crate", (0.12, 0.25, 0.1), pose(*T_tcp[:3, 3], np.eye(3)))

@@ -553,7 +553,7 @@ class PandaPlanner:
 
     # ---- planning --------------------------------------------------------------------------------------
 
-    def _check_endpoint(self, q, what: str) -> np.ndarray:
+    def _check_endpoint(self, q, what: str, allow_collision: bool = False) -> np.ndarray:
         q = np.asarray(q, float).reshape(-1)
         if q.shape != (7,) or not np.all(np.isfinite(q)):
             raise PlanningFailed(f"{what} configuration must be 7 finite joint values, got {q}")
@@ -565,7 +565,7 @@ class PandaPlanner:
                    for i in range(7) if not self.low[i] - tol <= q[i] <= self.high[i] + tol]
             raise PlanningFailed(f"{what} configuration outside the joint limits: {'; '.join(bad)}")
         q = np.clip(q, self.low, self.high)
-        if self.in_collision(q):
+        if not allow_collision and self.in_collision(q):
             raise PlanningFailed(f"{what} configuration in collision: {self._describe(q)}")
         return q
 
@@ -665,12 +665,20 @@ class PandaPlanner:
         return self.plan(q_start, q_goal, timeout_s=timeout_s, **kw)
 
     def plan_cartesian(self, q_start, T_goal: np.ndarray, step_m: float = 0.005, rot_step_rad: float = 0.02,
-                       max_jump_rad: float = 0.1) -> JointPath:
+                       max_jump_rad: float = 0.1, escape_start: bool = False,
+                       escape_max_m: float = 0.15) -> JointPath:
         """Straight TCP line (and slerped orientation) from ``fk(q_start)`` to ``T_goal`` (arm frame):
         IK every ``step_m`` / ``rot_step_rad`` from the previous solution; fails with
-        ``PlanningFailed`` on no IK, on a joint jump above ``max_jump_rad`` or on a collision."""
+        ``PlanningFailed`` on no IK, on a joint jump above ``max_jump_rad`` or on a collision.
+
+        ``escape_start``: a start configuration in collision is accepted (moving away from where the
+        arm already is: a hand whose perceived container overlaps it after placing, a held object
+        touching its neighbour's model). Within the first ``escape_max_m`` of the line the arm may
+        touch only what the start touches; from the first free waypoint on, the line must be free."""
         pin = self.pin
-        q = self._check_endpoint(q_start, "start")
+        q = self._check_endpoint(q_start, "start", allow_collision=escape_start)
+        start_pairs = set(self.collision_pairs(q)) if escape_start else set()
+        escaping = bool(start_pairs)
         T0, T1 = self.fk(q), np.asarray(T_goal, float)
         p0, p1 = T0[:3, 3], T1[:3, 3]
         w = pin.log3(T0[:3, :3].T @ T1[:3, :3])
@@ -692,7 +700,17 @@ class PandaPlanner:
                 raise PlanningFailed(f"cartesian line to {_pose_str(T1)}: {assets.ARM_JOINTS[j]} jumps "
                                      f"{jump[j]:.3f} rad (> {max_jump_rad}) at {s:.0%} of the line (singularity "
                                      "or joint limit)")
-            if not self._edge_valid(W[-1], q_new, 0.0):
+            if escaping:
+                travelled = float(np.linalg.norm(T[:3, 3] - p0))
+                for t in (0.5, 1.0):
+                    pairs = set(self.collision_pairs(W[-1] + (q_new - W[-1]) * t))
+                    if pairs - start_pairs or (pairs and travelled > escape_max_m):
+                        why = (f"still touching {sorted(pairs)} after {travelled:.3f} m (> {escape_max_m})"
+                               if not pairs - start_pairs else f"new contact {sorted(pairs - start_pairs)}")
+                        raise PlanningFailed(f"cartesian line to {_pose_str(T1)} leaving the start's contact "
+                                             f"{sorted(start_pairs)}: {why} at {s:.0%} of the line")
+                escaping = bool(pairs)
+            elif not self._edge_valid(W[-1], q_new, 0.0):
                 bad = next(W[-1] + (q_new - W[-1]) * t for t in np.linspace(0.0, 1.0, 21)[1:]
                            if self.in_collision(W[-1] + (q_new - W[-1]) * t))
                 raise PlanningFailed(f"cartesian line to {_pose_str(T1)} in collision at {s:.0%} of the line: "

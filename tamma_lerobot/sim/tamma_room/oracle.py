@@ -437,9 +437,11 @@ class OracleTaskRunner:
             return self._timed(pl.time_parameterize, path, max_tcp_speed_mps=speed)
         raise OracleFailure(stage, what, "; ".join(errors))
 
-    def _cartesian(self, q0, T_goal, speed: float = 0.1, what=None, stage="plan"):
+    def _cartesian(self, q0, T_goal, speed: float = 0.1, what=None, stage="plan", escape: bool = False):
+        """A straight TCP line; ``escape``: moving away from where the arm is (lift, retreat after
+        release), so a start in contact with the world model is left, not refused."""
         try:
-            path = self._timed(self.planner.plan_cartesian, q0, T_goal, step_m=0.005)
+            path = self._timed(self.planner.plan_cartesian, q0, T_goal, step_m=0.005, escape_start=escape)
             return self._timed(self.planner.time_parameterize, path, max_tcp_speed_mps=speed)
         except PlanningFailed as err:
             raise OracleFailure(stage, what, f"straight line: {err}") from err
@@ -456,7 +458,7 @@ class OracleTaskRunner:
         except OracleFailure:
             # boxed in near the table (the RRT start tree cannot grow): up first, then home
             T_up = _trans(0.0, 0.0, 0.10) @ self.planner.fk(q)
-            up = self._cartesian(q, T_up, speed=0.1, what=what, stage="home")
+            up = self._cartesian(q, T_up, speed=0.1, what=what, stage="home", escape=True)
             self._execute(up)
             traj = self._plan_to(self.sim.arm_q(), q_goal=READY_Q, what=what, stage="home")
         self._execute(traj)
@@ -551,7 +553,7 @@ class OracleTaskRunner:
         try:
             q = self.sim.arm_q()
             T_lift = _trans(0.0, 0.0, r.grasp.lift_m) @ pl.fk(q)
-            lift = self._cartesian(q, T_lift, speed=0.08, what=name, stage="lift")
+            lift = self._cartesian(q, T_lift, speed=0.08, what=name, stage="lift", escape=True)
             self._execute(lift, allowed=(name,))
             dz = float(self.objects()[name]["T_map_obj"][2, 3]) - z0
             if dz < 0.5 * r.grasp.lift_m:
@@ -832,12 +834,12 @@ class OracleTaskRunner:
         T_retreat = pl.fk(q) @ _trans(0.0, 0.0, -grasp.pregrasp_m)
         try:
             with pl.allowing(name):
-                up = self._cartesian(q, T_retreat, speed=0.1, what=name, stage="release")
+                up = self._cartesian(q, T_retreat, speed=0.1, what=name, stage="release", escape=True)
             self._execute(up)
         except OracleFailure:
             up = _trans(0.0, 0.0, 0.06) @ pl.fk(q)  # straight up instead
             with pl.allowing(name):
-                self._execute(self._cartesian(q, up, speed=0.1, what=name, stage="release"))
+                self._execute(self._cartesian(q, up, speed=0.1, what=name, stage="release", escape=True))
         self._settle()
         self._home(name)
         return self.objects()[name]

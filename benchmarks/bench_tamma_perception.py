@@ -53,7 +53,7 @@ def one_room(kind: str, seed: int, a, cache: Path) -> dict:
         # every row times segmentation, completion, fusion and the memory build
         cfg = TammaConfig(depth_completion=a.completion, cache_dir=str(cache / f"{kind}_{seed}"), rig=rig)
         row = {"task_kind": kind, "seed": seed, "task": env.task, "instruction": info["instruction"],
-               "completion": a.completion, "noise": a.noise}
+               "completion": a.completion, "noise": a.noise, "scan_views": a.scan_views}
         t = time.perf_counter()
         p = Perception(cfg)
         p.load_scan(rigs.get(rig, "scan"))
@@ -84,30 +84,43 @@ def one_room(kind: str, seed: int, a, cache: Path) -> dict:
         env.close()
 
 
+def _key(r: dict) -> tuple:
+    return (r["task_kind"], r["seed"], r.get("scan_views", 12), r["completion"], r["noise"])
+
+
 def table(rows: list[dict], a) -> str:
+    """One row per task and scan density (rows of earlier runs with other ``--scan-views`` stay)."""
     lines = ["## TaMMa perception alone, in the policy's setting (`benchmarks/bench_tamma_perception.py`)", "",
-             f"`python benchmarks/bench_tamma_perception.py --tasks {' '.join(a.tasks)} --seeds {a.seeds}`: the room "
-             "and instruction of lerobot-eval's episode for each seed (bench_tamma's seeds), D435-like noise "
-             f"{'on' if a.noise else 'off'}, {a.width}x{a.height} scan views ({a.scan_views} per table), "
-             f"depth_completion={a.completion}; the policy's own segmentation, fusion and query. A task's objects "
-             f"are found when each coarse centre is within {a.tolerance * 100:.0f} cm of the simulator's (table "
-             "plane). No arm, base or refinement runs.", "",
-             "| task | rooms | all task objects found | found elsewhere | aborted | median perception s (scan -> memory -> query) |",
-             "|---|---:|---:|---:|---:|---:|"]
-    for kind in dict.fromkeys(r["task_kind"] for r in rows):
-        rs = [r for r in rows if r["task_kind"] == kind]
+             f"`python benchmarks/bench_tamma_perception.py --tasks {' '.join(a.tasks)} --seeds {a.seeds} "
+             "[--scan-views N]`: the room and instruction of lerobot-eval's episode for each seed (bench_tamma's "
+             f"seeds), D435-like noise {'on' if a.noise else 'off'}, {a.width}x{a.height} scan views (N per table, "
+             f"12 by default), depth_completion={a.completion}; the policy's own segmentation, fusion and query. A "
+             f"task's objects are found when each coarse centre is within {a.tolerance * 100:.0f} cm of the "
+             "simulator's (table plane). No arm, base or refinement runs.", "",
+             "| task | scan views per table | rooms | all task objects found | found elsewhere | aborted | "
+             "median perception s (scan -> memory -> query) |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    groups = sorted(dict.fromkeys((r["task_kind"], r.get("scan_views", 12)) for r in rows),
+                    key=lambda g: (list(dict.fromkeys(r["task_kind"] for r in rows)).index(g[0]), g[1]))
+    for kind, views in groups:
+        rs = [r for r in rows if r["task_kind"] == kind and r.get("scan_views", 12) == views]
         n = lambda res: sum(r["result"] == res for r in rs)  # noqa: E731
         secs = sorted(r["perception_s"] for r in rs)
-        lines.append(f"| {kind} | {len(rs)} | {n('found')} | {n('elsewhere')} | {n('abort')} | "
+        lines.append(f"| {kind} | {views} | {len(rs)} | {n('found')} | {n('elsewhere')} | {n('abort')} | "
                      f"{secs[len(secs) // 2]:.0f} |")
-    lines += ["", "Each failure (seed: what the task names -> what perception gave):", ""]
-    for r in rows:
+    for views in sorted({r.get("scan_views", 12) for r in rows}):
+        rs = [r for r in rows if r.get("scan_views", 12) == views]
+        lines.append(f"| all | {views} | {len(rs)} | {sum(r['result'] == 'found' for r in rs)} | "
+                     f"{sum(r['result'] == 'elsewhere' for r in rs)} | {sum(r['result'] == 'abort' for r in rs)} | - |")
+    lines += ["", "Each failure (seed, scan views: what the task names -> what perception gave):", ""]
+    for r in sorted(rows, key=lambda r: (r.get("scan_views", 12), r["task_kind"], r["seed"])):
+        where = f"{r['task_kind']} {r['seed']} ({r.get('scan_views', 12)} views)"
         if r["result"] == "abort":
-            lines.append(f"- {r['task_kind']} {r['seed']}: aborted: {r['message'][:160]}")
+            lines.append(f"- {where}: aborted: {r['message'][:160]}")
         elif r["result"] == "elsewhere":
             bad = [f"{x['role']} {x['true']} -> {x['found']} ({x['category']}, {x['error_m'] * 100:.1f} cm)"
                    for x in r["roles"] if not x["ok"]]
-            lines.append(f"- {r['task_kind']} {r['seed']}: {'; '.join(bad)}")
+            lines.append(f"- {where}: {'; '.join(bad)}")
     return "\n".join(lines)
 
 
@@ -123,15 +136,20 @@ def main() -> None:
     ap.add_argument("--tolerance", type=float, default=0.05)
     ap.add_argument("--cache", default=None, help="scene-memory cache (default: a fresh temporary folder)")
     ap.add_argument("--no-doc", action="store_true")
+    ap.add_argument("--table-only", action="store_true", help="tabulate the committed results, run nothing")
     a = ap.parse_args()
     cache = Path(a.cache) if a.cache else Path(tempfile.mkdtemp(prefix="tamma_perception_"))
     rows = []
-    for kind in a.tasks:
+    for kind in a.tasks if not a.table_only else ():
         for seed in parse_seeds(a.seeds):
             r = one_room(kind, seed, a, cache)
             print(json.dumps({k: r[k] for k in ("task_kind", "seed", "result")} | {"detail": r.get("message") or [
                 (x["role"], x["found"], x["error_m"]) for x in r.get("roles", []) if not x["ok"]]}), flush=True)
             rows.append(r)
+    # keep the rows of other settings (another --scan-views); this run's rows replace their own
+    new = {_key(r) for r in rows}
+    old = [json.loads(x) for x in RESULTS.read_text().splitlines() if x.strip()] if RESULTS.exists() else []
+    rows = [r for r in old if _key(r) not in new] + rows
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text("".join(json.dumps(r, default=str) + "\n" for r in rows))
     text = table(rows, a)

@@ -106,6 +106,11 @@ def published(results: dict) -> dict:
             "sequential": old.get("sequential_rows", []) if keep("stack/ours") and keep("stack/sequential") else []}
 
 
+def _max(xs):
+    xs = [x for x in xs if x is not None]
+    return max(xs) if xs else None
+
+
 def _median(xs):
     xs = sorted(x for x in xs if x is not None)
     return xs[len(xs) // 2] if xs else None
@@ -143,7 +148,7 @@ def table(results: dict, a, old: dict | None = None) -> str:
     lines += ["", "Stage wall times (median s per episode, variant `ours`; query/navigation/refinement overlap when "
               "moving while optimising):", "", "| task | memory (scan -> memory, cached) | query | refinement | "
               "navigation | wait for refinement | planning | first base motion | execution start | sim s | "
-              "episode CPU s (instruction to end, incl. simulator) | episode wall s |",
+              "episode CPU s, median (max) (instruction to end, incl. simulator) | episode wall s |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in TASKS:
         rows = [r for r in results.get((t, "ours"), []) if r.get("policy")]
@@ -157,7 +162,8 @@ def table(results: dict, a, old: dict | None = None) -> str:
         lines.append(f"| {t} | {f(g('memory'))} | {f(g('query'))} | {f(g('refinement'))} | {f(g('navigation'))} | "
                      f"{f(g('wait_refinement'))} | {f(g('planning'))} | {f(m('first_base_motion'))} | "
                      f"{f(m('execution_start'))} | {f(_median([r.get('completion_time_s') for r in rows]))} | "
-                     f"{f(_median([r.get('cpu_s') for r in rows]))} | {f(_median([r.get('wall_s') for r in rows]))} |")
+                     f"{f(_median([r.get('cpu_s') for r in rows]))} ({f(_max([r.get('cpu_s') for r in rows]))}) | "
+                     f"{f(_median([r.get('wall_s') for r in rows]))} |")
     lines += ["", "Why episodes failed (count per task and variant; from each episode's policy report):", "",
               "| task | variant | failures |", "|---|---|---|"]
     for (t, v), rows in sorted(results.items(), key=lambda kv: (TASKS.index(kv[0][0]), kv[0][1])):

@@ -266,3 +266,20 @@ def test_closing_fingers_centre_the_held_object():
     c = out @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0]
     assert abs(c[1]) < 1e-12 and np.allclose(out[[0, 2], 3], T[[0, 2], 3])
     assert np.allclose(world.objects["bottle"]["T_map_obj"], Hand().T_map_tcp() @ out)
+
+
+def test_a_fine_pose_far_from_the_coarse_one_needs_a_good_fit():
+    """The fine stage's guard, on bench_tamma's numbers: tidy-up baskets whose ICP slid 5-10 cm at
+    scores 0.16-0.51 keep their coarse pose (within ~1 cm of the truth there); a toy car 3.1 cm off at
+    score 1.0 and small corrections at any score are taken."""
+    from tamma_lerobot.policies.tamma.configuration_tamma import TammaConfig
+    from tamma_lerobot.policies.tamma.perceive import trust_fine_pose
+
+    coarse = np.array([-1.052, -0.271, 0.84])
+    assert not trust_fine_pose(coarse, [-1.0598, -0.376, 0.84], 0.163)  # 10.5 cm, poor fit
+    assert not trust_fine_pose(coarse, coarse + [0.0, 0.074, 0.0], 0.512)
+    assert trust_fine_pose(coarse, coarse + [0.031, 0.0, 0.0], 1.0)  # far, but a good fit
+    assert trust_fine_pose(coarse, coarse + [0.005, -0.004, 0.02], 0.1)  # near: a refinement
+    assert trust_fine_pose(coarse, coarse + [0.0, 0.05, 0.0], 0.3, max_shift_m=0.06)
+    with pytest.raises(ValueError, match="fine_min_score"):
+        TammaConfig(fine_min_score=1.5)

@@ -46,6 +46,11 @@ class TammaConfig(PreTrainedConfig):
             filled from the refined memory's rendered depth; "memory": only the refined memory's
             depth rendered at the scan views (the paper's wording; at 60-100 iterations on CPU its
             depth is too soft for cube yaw: see docs/benchmarks.md, bench_tamma).
+        fine_max_shift_m, fine_min_score: a fine pose more than ``fine_max_shift_m`` (table plane)
+            from the object's coarse centre is kept only when its template fit scores at least
+            ``fine_min_score``; otherwise the coarse pose stays (a basket's ICP can slide a wall's
+            width onto the wrong wall: 5-10 cm off at scores 0.16-0.51 in bench_tamma's tidy-up
+            rooms, whose coarse centres were within ~1 cm).
         imagine: estimate placement poses by editing the scene memory ("imagine before you do it");
             False places at the rule's pose computed from the destination's estimated pose.
         imagine_iters: fine-tune iterations of the edited subscene (paper: 150).
@@ -69,6 +74,8 @@ class TammaConfig(PreTrainedConfig):
     completion_weights: str | None = None
     refine_iters: int = 100
     pose_source: str = "views"
+    fine_max_shift_m: float = 0.03
+    fine_min_score: float = 0.6
     imagine: bool = True
     imagine_iters: int = 150
     concurrent: bool = True
@@ -96,6 +103,9 @@ class TammaConfig(PreTrainedConfig):
             raise ValueError(f"policy.pose_source={self.pose_source!r}: use one of {POSE_SOURCES}")
         if self.refine_iters < 0 or self.imagine_iters < 0:
             raise ValueError("policy.refine_iters and policy.imagine_iters must be >= 0")
+        if self.fine_max_shift_m < 0 or not 0.0 <= self.fine_min_score <= 1.0:
+            raise ValueError(f"policy.fine_max_shift_m={self.fine_max_shift_m} must be >= 0 and "
+                             f"policy.fine_min_score={self.fine_min_score} within [0, 1]")
 
     def validate_features(self) -> None:
         need = ("observation.state",)

@@ -35,6 +35,15 @@ logger = logging.getLogger(__name__)
 SEMANTICS_VERSION = 7  # bump when segmentation or fusion changes: cached semantics are rebuilt
 
 
+def trust_fine_pose(coarse_centre, fine_centre, score: float, max_shift_m: float = 0.03,
+                    min_score: float = 0.6) -> bool:
+    """Whether a fine (refined) pose replaces the coarse one: it stays within ``max_shift_m`` of the
+    coarse centre in the table plane, or its template fit is good (``score >= min_score``). A fine
+    pose that moved far with a poor fit has most likely matched the template to the wrong surface."""
+    shift = float(np.linalg.norm(np.asarray(fine_centre, float)[:2] - np.asarray(coarse_centre, float)[:2]))
+    return shift <= max_shift_m or float(score) >= min_score
+
+
 def _obj_name(inst) -> str:
     return f"{inst.description.replace(' ', '_')}#{inst.id}"
 
@@ -243,6 +252,12 @@ class Perception:
                 continue
             spec = template_spec(o["category"], est.size)
             T = np.asarray(est.T_map_obj, float)
+            fine = (T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3]
+            if not trust_fine_pose(o["centre"], fine, est.score, self.cfg.fine_max_shift_m, self.cfg.fine_min_score):
+                poses[name] = {"kept_coarse": np.round(np.asarray(o["centre"], float), 4).tolist(),
+                               "rejected_centre": np.round(fine, 4).tolist(), "score": round(float(est.score), 3),
+                               "n_points": int(est.n_points)}
+                continue
             world.objects[name].update(T_map_obj=T, size=tuple(float(s) for s in spec.size),
                                        centre=(T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3], estimated="refined",
                                        est_size=tuple(float(s) for s in est.size))

@@ -252,15 +252,15 @@ class Perception:
                 continue
             spec = template_spec(o["category"], est.size)
             T = np.asarray(est.T_map_obj, float)
-            fine = (T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3]
-            if not trust_fine_pose(o["centre"], fine, est.score, self.cfg.fine_max_shift_m, self.cfg.fine_min_score):
+            fine = (T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3]  # the template box's centre, map frame
+            if not trust_fine_pose(o["centre"], fine, est.score, self.cfg.fine_max_shift_m,
+                                   self.cfg.fine_min_score):
                 poses[name] = {"kept_coarse": np.round(np.asarray(o["centre"], float), 4).tolist(),
                                "rejected_centre": np.round(fine, 4).tolist(), "score": round(float(est.score), 3),
                                "n_points": int(est.n_points)}
                 continue
-            world.objects[name].update(T_map_obj=T, size=tuple(float(s) for s in spec.size),
-                                       centre=(T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3], estimated="refined",
-                                       est_size=tuple(float(s) for s in est.size))
+            world.objects[name].update(T_map_obj=T, size=tuple(float(s) for s in spec.size), centre=fine,
+                                       estimated="refined", est_size=tuple(float(s) for s in est.size))
             poses[name] = {"centre": np.round(world.objects[name]["centre"], 4).tolist(), "yaw": round(est.yaw, 3),
                            "score": round(float(est.score), 3), "n_points": int(est.n_points)}
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from tamma_lerobot.datasets.record_metaworld import record_metaworld  # the real one, before patching
 from tamma_lerobot.scripts import demo
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "demo.yaml"
@@ -32,5 +34,7 @@ def test_demo_config_reaches_the_recorder_and_lerobot_train(tmp_path, monkeypatc
     seen.clear()
     demo.record(cfg, tmp_path)
     demo.train(cfg, tmp_path, "local/x_pc", tmp_path / "pc")
-    assert seen["record"]["post_success_steps"] == 10
+    # left to the recorder, whose default is 10 steps after the first success
+    assert "post_success_steps" not in seen["record"]
+    assert inspect.signature(record_metaworld).parameters["post_success_steps"].default == 10
     assert not any(a.startswith("--policy.scheduler_decay_steps") for a in seen["train"])

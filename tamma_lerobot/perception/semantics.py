@@ -60,6 +60,7 @@ from tamma_lerobot.perception.segmentation.classical import (
     category_scores,
     colour_name,
     colour_scores,
+    footprint_fill,
     lift_view,
     shape_features,
 )
@@ -297,20 +298,22 @@ def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union
     union = max(w, h)  # the union's footprint length (rotation-free)
     # a small object's walls split apart (a cup's near and far side): closer than the segmenter's
     # joining distance somewhere, and together no wider than a mug
-    if union <= max_piece_union_m and np.isfinite(big.near(small.centres(), join_m)).any():
+    touch = np.isfinite(big.near(small.centres(), join_m)).any()
+    if union <= max_piece_union_m and touch:
         return True
-    # inside the bigger one's footprint rectangle (the union's rectangle is the bigger one's): two
-    # walls of a basket seen apart from the other two, whose corners neither piece's hull holds
     if union <= max_container_m:
-        _, (bw, bh), _ = cv2.minAreaRect(big.centres()[:, :2].astype(np.float32))
+        # inside the bigger one's footprint rectangle (the union's rectangle is the bigger one's):
+        # two walls of a basket seen apart from the other two, whose corners neither piece's hull holds
+        big_xy = big.centres()[:, :2].astype(np.float32)
+        _, (bw, bh), _ = cv2.minAreaRect(big_xy)
         if w * h <= 1.1 * bw * bh + 1e-6:
             return True
-    # walls of one container seen apart: two open, thin-walled pieces (their footprints fill little
-    # of their rectangles) that touch, and together no bigger than the largest container
-    if (union <= max_container_m and min(w, h) <= max_container_width_m
-            and np.isfinite(big.near(small.centres(), join_m)).any()):
-        if max(shape_features(t.centres())["fill"] for t in (small, big)) < max_wall_fill:
-            return True
+        # walls of one container seen apart: two open, thin-walled pieces (their footprints fill
+        # little of their rectangles) that touch, and together no bigger than the largest container
+        if touch and min(w, h) <= max_container_width_m:
+            small_xy = small.centres()[:, :2].astype(np.float32)
+            if max(footprint_fill(small_xy), footprint_fill(big_xy)) < max_wall_fill:
+                return True
     if (c[:2] < big.lo[:2] - margin_m).any() or (c[:2] > big.hi[:2] + margin_m).any():
         return False
     if union <= max_union_m:

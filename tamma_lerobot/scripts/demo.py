@@ -52,6 +52,8 @@ def record(cfg, out: Path) -> Path:
     from tamma_lerobot.datasets.record_metaworld import record_metaworld
 
     print(f"[demo] recording {cfg.record.episodes} expert demos of {cfg.task}")
+    pss = cfg.record.get("post_success_steps")  # left out: the recorder's own default
+    extra = {} if pss is None else {"post_success_steps": int(pss)}
     record_metaworld(
         task=cfg.task,
         n_episodes=cfg.record.episodes,
@@ -59,7 +61,7 @@ def record(cfg, out: Path) -> Path:
         repo_id=cfg.repo_id,
         seed=cfg.record.seed,
         n_points=cfg.n_points,
-        post_success_steps=int(cfg.record.get("post_success_steps", 10)),
+        **extra,
     )
     return root
 

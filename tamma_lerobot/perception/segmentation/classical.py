@@ -169,8 +169,7 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     (cx, cy), (sw, sh), ang = cv2.minAreaRect(xy)
     length, width = (max(sw, sh), min(sw, sh))
     yaw = math.radians(ang if sw >= sh else ang + 90.0)
-    hull = cv2.convexHull(xy)
-    fill = float(cv2.contourArea(hull)) / max(1e-9, length * width)
+    fill = footprint_fill(xy, (sw, sh))
     # hollowness: a top-down height map; the middle of an open container is low (its inner bottom) or
     # unseen (its walls hide it), the middle of a solid thing carries its top
     cell = max(0.004, min(length, width) / 12.0)
@@ -221,6 +220,13 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
         "yaw": float(yaw),
         "n": float(len(p)),
     }
+
+
+def footprint_fill(xy: np.ndarray, rect_size: tuple[float, float] | None = None) -> float:
+    """Convex-hull area of (N, 2) float32 points over the area of their minimum-area rectangle
+    (``rect_size``: its (w, h) when already known): ~0.79 for a disc, 1 for a box, low for a wall."""
+    w, h = rect_size if rect_size is not None else cv2.minAreaRect(xy)[1]
+    return float(cv2.contourArea(cv2.convexHull(xy))) / max(1e-9, float(w) * float(h))
 
 
 def _fit_circle(xy: np.ndarray, iters: int = 3) -> tuple[tuple[float, float], float] | None:

@@ -54,6 +54,7 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     cmd = [BIN / "lerobot-eval", "--policy.type=tamma", "--env.type=tamma_room", f"--env.task={task}",
            f"--env.width={a.width}", f"--env.height={a.height}",
+           f"--env.scan_width={a.scan_width}", f"--env.scan_height={a.scan_height}",
            *([] if any(x.startswith("--env.scan_views=") for x in VARIANTS[variant]) else [f"--env.scan_views={a.scan_views}"]),
            "--env.room_views=0", f"--env.noise={str(a.noise).lower()}", f"--env.episode_log={log}",
            f"--policy.refine_iters={a.refine_iters}", f"--policy.cache_dir={out / 'cache'}",
@@ -64,11 +65,21 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
         rc = subprocess.call([str(c) for c in cmd], stdout=f, stderr=subprocess.STDOUT, env=env, cwd=d)
     if rc != 0:
         raise SystemExit(f"lerobot-eval failed ({rc}) for {task}/{variant}; see {d / 'eval.log'}")
-    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+    rows = [json.loads(x) | {"scan_resolution": scan_resolution(a)} for x in log.read_text().splitlines() if x.strip()]
     info = json.loads((d / "eval" / "eval_info.json").read_text())
     pc = info["per_group"]["tamma_room"]["pc_success"]
     print(f"{task:10s} {variant:10s} {pc:5.1f}% of {len(rows)} in {time.perf_counter() - t:.0f} s", flush=True)
     return _keep(task, variant, rows)
+
+
+def scan_resolution(a) -> str:
+    return f"{a.scan_width}x{a.scan_height}"
+
+
+def row_scan_resolution(rows: list[dict]) -> str:
+    """The scan resolution of a task/variant's episodes (runs before the option existed scanned at the
+    wrist camera's 160x120)."""
+    return "/".join(sorted({r.get("scan_resolution", "160x120") for r in rows}))
 
 
 def _keep(task: str, variant: str, rows: list[dict]) -> list[dict]:
@@ -122,7 +133,9 @@ def table(results: dict, a, old: dict | None = None) -> str:
     old_success = old.get("success", {})
     lines = ["## TaMMa in the simulated room (lerobot-eval --policy.type=tamma)", "",
              f"`python benchmarks/bench_tamma.py --episodes {a.episodes}` on this 2-core CPU (shared), "
-             f"{a.width}x{a.height} wrist camera, {a.scan_views} scan views per table, refine_iters={a.refine_iters}, "
+             f"{a.width}x{a.height} wrist camera, {a.scan_views} scan views per table at {scan_resolution(a)} "
+             f"(`--env.scan_width/scan_height`; a cell says so where its runs scanned at another resolution), "
+             f"refine_iters={a.refine_iters}, "
              f"noise={'on' if a.noise else 'off'}, seeds {a.seed}.. (each episode a new randomised room and a "
              "cross-table task; the long task: the four-subscene room). Success from the simulator's state; the "
              "paper's numbers are real-robot trials out of 10. *ours*: `--policy.depth_completion=shape_prior` "
@@ -136,8 +149,9 @@ def table(results: dict, a, old: dict | None = None) -> str:
         def cell(v):
             rows = results.get((t, v))
             if not rows:
-                return f"{old_success[(t, v)]} (2026-12-13)" if (t, v) in old_success else "not run"
-            return f"{sum(r['success'] for r in rows)}/{len(rows)}"
+                return f"{old_success[(t, v)]} (2026-12-13, 160x120 scan)" if (t, v) in old_success else "not run"
+            res = row_scan_resolution(rows)
+            return f"{sum(r['success'] for r in rows)}/{len(rows)}" + ("" if res == scan_resolution(a) else f" ({res} scan)")
         if t not in PAPER:  # the long task: the paper shows it run, with no success rate
             lines.append(f"| {t} (four subscenes) | {cell('ours')} | {cell('ours_16views')} | {cell('ours_star')} | "
                          f"{cell('oracle')} | demonstrated, no rate | - | - |")
@@ -206,6 +220,8 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=160)
     ap.add_argument("--height", type=int, default=120)
     ap.add_argument("--scan-views", type=int, default=12)
+    ap.add_argument("--scan-width", type=int, default=320, help="scan views' width (the wrist stream stays --width)")
+    ap.add_argument("--scan-height", type=int, default=240)
     ap.add_argument("--refine-iters", type=int, default=60)
     ap.add_argument("--clean", dest="noise", action="store_false",
                     help="no D435-like depth noise (default: noise on the scan and the wrist camera, as on the robot)")

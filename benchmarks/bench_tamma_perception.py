@@ -53,7 +53,8 @@ def one_room(kind: str, seed: int, a, cache: Path) -> dict:
         # every row times segmentation, completion, fusion and the memory build
         cfg = TammaConfig(depth_completion=a.completion, cache_dir=str(cache / f"{kind}_{seed}"), rig=rig)
         row = {"task_kind": kind, "seed": seed, "task": env.task, "instruction": info["instruction"],
-               "completion": a.completion, "noise": a.noise, "scan_views": a.scan_views}
+               "completion": a.completion, "noise": a.noise, "scan_views": a.scan_views,
+               "resolution": f"{a.width}x{a.height}"}
         t = time.perf_counter()
         p = Perception(cfg)
         p.load_scan(rigs.get(rig, "scan"))
@@ -85,36 +86,44 @@ def one_room(kind: str, seed: int, a, cache: Path) -> dict:
 
 
 def _key(r: dict) -> tuple:
-    return (r["task_kind"], r["seed"], r.get("scan_views", 12), r["completion"], r["noise"])
+    return (r["task_kind"], r["seed"], r.get("scan_views", 12), r.get("resolution", "160x120"), r["completion"],
+            r["noise"])
+
+
+def _setting(r: dict) -> tuple:
+    """(scan views per table, scan resolution) of a row: rows of other settings are kept side by side."""
+    return r.get("scan_views", 12), r.get("resolution", "160x120")
 
 
 def table(rows: list[dict], a) -> str:
     """One row per task and scan density (rows of earlier runs with other ``--scan-views`` stay)."""
     lines = ["## TaMMa perception alone, in the policy's setting (`benchmarks/bench_tamma_perception.py`)", "",
              f"`python benchmarks/bench_tamma_perception.py --tasks {' '.join(a.tasks)} --seeds {a.seeds} "
-             "[--scan-views N]`: the room and instruction of lerobot-eval's episode for each seed (bench_tamma's "
-             f"seeds), D435-like noise {'on' if a.noise else 'off'}, {a.width}x{a.height} scan views (N per table, "
-             f"12 by default), depth_completion={a.completion}; the policy's own segmentation, fusion and query. A "
+             "[--scan-views N] [--width W --height H]`: the room and instruction of lerobot-eval's episode for each "
+             f"seed (bench_tamma's seeds), D435-like noise {'on' if a.noise else 'off'}, scan views of WxH pixels "
+             f"(160x120 by default; N per table, 12 by default), depth_completion={a.completion}; the policy's own "
+             "segmentation, fusion and query. A "
              f"task's objects are found when each coarse centre is within {a.tolerance * 100:.0f} cm of the "
              "simulator's (table plane). No arm, base or refinement runs.", "",
-             "| task | scan views per table | rooms | all task objects found | found elsewhere | aborted | "
-             "median perception s (scan -> memory -> query) |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
-    groups = sorted(dict.fromkeys((r["task_kind"], r.get("scan_views", 12)) for r in rows),
-                    key=lambda g: (list(dict.fromkeys(r["task_kind"] for r in rows)).index(g[0]), g[1]))
-    for kind, views in groups:
-        rs = [r for r in rows if r["task_kind"] == kind and r.get("scan_views", 12) == views]
+             "| task | scan views per table | scan resolution | rooms | all task objects found | found elsewhere | "
+             "aborted | median perception s (scan -> memory -> query) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    order = list(dict.fromkeys(r["task_kind"] for r in rows))
+    groups = sorted(dict.fromkeys((r["task_kind"], _setting(r)) for r in rows),
+                    key=lambda g: (order.index(g[0]), g[1][0], int(g[1][1].split("x")[0])))
+    for kind, setting in groups:
+        rs = [r for r in rows if r["task_kind"] == kind and _setting(r) == setting]
         n = lambda res: sum(r["result"] == res for r in rs)  # noqa: E731
         secs = sorted(r["perception_s"] for r in rs)
-        lines.append(f"| {kind} | {views} | {len(rs)} | {n('found')} | {n('elsewhere')} | {n('abort')} | "
-                     f"{secs[len(secs) // 2]:.0f} |")
-    for views in sorted({r.get("scan_views", 12) for r in rows}):
-        rs = [r for r in rows if r.get("scan_views", 12) == views]
-        lines.append(f"| all | {views} | {len(rs)} | {sum(r['result'] == 'found' for r in rs)} | "
+        lines.append(f"| {kind} | {setting[0]} | {setting[1]} | {len(rs)} | {n('found')} | {n('elsewhere')} | "
+                     f"{n('abort')} | {secs[len(secs) // 2]:.0f} |")
+    for setting in sorted({_setting(r) for r in rows}, key=lambda s: (s[0], int(s[1].split("x")[0]))):
+        rs = [r for r in rows if _setting(r) == setting]
+        lines.append(f"| all | {setting[0]} | {setting[1]} | {len(rs)} | {sum(r['result'] == 'found' for r in rs)} | "
                      f"{sum(r['result'] == 'elsewhere' for r in rs)} | {sum(r['result'] == 'abort' for r in rs)} | - |")
-    lines += ["", "Each failure (seed, scan views: what the task names -> what perception gave):", ""]
-    for r in sorted(rows, key=lambda r: (r.get("scan_views", 12), r["task_kind"], r["seed"])):
-        where = f"{r['task_kind']} {r['seed']} ({r.get('scan_views', 12)} views)"
+    lines += ["", "Each failure (seed, scan views, resolution: what the task names -> what perception gave):", ""]
+    for r in sorted(rows, key=lambda r: (_setting(r), r["task_kind"], r["seed"])):
+        where = f"{r['task_kind']} {r['seed']} ({r.get('scan_views', 12)} views, {r.get('resolution', '160x120')})"
         if r["result"] == "abort":
             lines.append(f"- {where}: aborted: {r['message'][:160]}")
         elif r["result"] == "elsewhere":

@@ -60,6 +60,43 @@ def test_the_glass_bottle_is_found_as_a_depth_hole_and_nothing_else_is(pour_room
     assert not any(m.meta.get("depth_hole") for v in views for m in ClassicalSegmenter(depth_holes=False).segment(v).masks)
 
 
+def test_a_scan_at_twice_the_wrist_resolution_finds_the_glass_bottle_from_its_support():
+    """``--env.scan_width/scan_height``: the scan views are 320x240 while the wrist stream stays
+    160x120 (same lens), the noise's glass dropouts follow the scan's own pixels, and the depth-hole
+    test looks for the table beside the bottle at the same distance as at 160x120 (1-3 px there,
+    2-6 px here). Seed 103's bottle stands where the scan sees it only from far, at the top of the
+    image: with the support looked for 1-3 px beside it at 320x240 (inside the edge dropout) it was
+    turned down in every view."""
+    from tamma_lerobot import rig as rigs
+    from tamma_lerobot.envs.tamma_room import TammaRoomEnv
+
+    env = TammaRoomEnv(task="pour", width=160, height=120, scan_width=320, scan_height=240, scan_views=12,
+                       room_views=0, noise=True, rig="test_hires_scan")
+    try:
+        obs, _ = env.reset(seed=103)
+        views = rigs.get("test_hires_scan", "scan")["views"]
+        assert obs["wrist_depth"].shape == (120, 160)
+        assert all(v.depth.shape == (240, 320) and v.intrinsics.width == 320 for v in views)
+        gt = next(o for o in env.sim.ground_truth_objects() if o["name"] == "bottle")
+        seg, hits = ClassicalSegmenter(), 0
+        for v in views:
+            if v.subscene != gt["table"]:
+                continue
+            lab = env.sim.segmentation(v.T_map_cam, size=(320, 240))
+            bottle = lab["labels"] == lab["label_names"].index("bottle")
+            if bottle.sum() > 100:
+                assert (v.depth[bottle] > 0).mean() < 0.1  # the dropouts were placed on the scan's pixels
+            hits += any(m.meta.get("depth_hole") and (m.mask & bottle).sum() >= 0.5 * m.n_pixels
+                        for m in seg.segment(v).masks)
+        assert hits >= 2, f"the glass bottle was found as a depth hole in {hits} of its table's 320x240 views"
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="give both"):
+        TammaRoomEnv(task="pour", width=160, height=120, scan_width=320)
+    with pytest.raises(ValueError, match="aspect ratio"):
+        TammaRoomEnv(task="pour", width=160, height=120, scan_width=320, scan_height=320)
+
+
 def test_completion_before_fusion_makes_the_bottle_an_instance_and_without_it_there_is_none(pour_room):
     from tamma_lerobot.perception.depth_completion import make_completer
 

@@ -297,17 +297,22 @@ def test_wrist_depth_unprojects_onto_table_and_projects_into_mask(sims, ik):
     assert (seg["labels"] == label).sum() > 20
 
 
-def test_view_camera_matches_the_intrinsics_to_a_fraction_of_a_pixel():
+@pytest.mark.parametrize("sim_size, size", [((640, 480), None), ((160, 120), (320, 240))])
+def test_view_camera_matches_the_intrinsics_to_a_fraction_of_a_pixel(sim_size, size):
     """At 640x480 the D435's principal point is half a pixel off MuJoCo's image centre; the camera
-    model shifts it: a square face seen head-on has its mask centroid where the intrinsics put it."""
-    with TammaRoomSim("three_tables", seed=0) as sim:
+    model shifts it: a square face seen head-on has its mask centroid where the intrinsics put it.
+    The same holds for a view rendered at another size than the wrist camera's (a hi-res scan)."""
+    with TammaRoomSim("three_tables", seed=0, width=sim_size[0], height=sim_size[1], max_render_size=size) as sim:
         o = next(o for o in sim.ground_truth_objects() if o["name"] == "blue_cube")
         top = o["T_map_obj"][:3, :3] @ [0, 0, o["size"][2]] + o["T_map_obj"][:3, 3]
         T = np.eye(4)
         T[:3, :3] = np.column_stack([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
         T[:3, 3] = top + [0.011, -0.007, 0.40]
-        frame = sim.render_view(T)
-        seg = sim.segmentation(T)
+        frame = sim.render_view(T, size=size)
+        seg = sim.segmentation(T, size=size)
+        w, h = size or sim_size
+        assert frame["depth"].shape == seg["labels"].shape == (h, w) and frame["rgb"].shape == (h, w, 3)
+        assert frame["intrinsics"] == geometry.camera_intrinsics(w, h)
         assert np.abs(frame["T_map_cam"] - T).max() < 1e-9
         face = (seg["labels"] == seg["label_names"].index("blue_cube")) & (
             np.abs(frame["depth"] - 0.40) < 0.002)
@@ -317,6 +322,10 @@ def test_view_camera_matches_the_intrinsics_to_a_fraction_of_a_pixel():
         assert abs(u.mean() - (K["fx"] * pc[0] / pc[2] + K["cx"])) < 0.15
         assert abs(v.mean() - (K["fy"] * pc[1] / pc[2] + K["cy"])) < 0.15
         assert frame["depth"][v, u] == pytest.approx(0.40, abs=1e-3)
+        if size is not None:  # the wrist camera keeps its own size; a size beyond the buffer is refused
+            assert sim.render_wrist()["depth"].shape == (sim_size[1], sim_size[0])
+            with pytest.raises(ValueError, match="offscreen buffer"):
+                sim.render_view(T, size=(size[0] * 4, size[1] * 4))
 
 
 # ---- grasping and liquid ---------------------------------------------------------------------

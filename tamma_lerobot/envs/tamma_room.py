@@ -99,13 +99,31 @@ def _jsonable(x):
     return str(x)
 
 
+def scan_size(width: int, height: int, scan_width: int | None, scan_height: int | None) -> tuple[int, int]:
+    """(width, height) of the episode's scan views: the wrist stream's own size unless both
+    ``scan_width`` and ``scan_height`` are given (a scan recorded at a higher resolution than the
+    control stream, as a D435 records 640x480 while the loop runs on smaller frames)."""
+    if (scan_width is None) != (scan_height is None):
+        raise ValueError(f"env.scan_width={scan_width} and env.scan_height={scan_height}: give both or neither "
+                         "(neither = the wrist camera's width x height)")
+    if scan_width is None:
+        return int(width), int(height)
+    if int(scan_width) <= 0 or int(scan_height) <= 0:
+        raise ValueError(f"env.scan_width x env.scan_height must be positive, got {scan_width}x{scan_height}")
+    if abs(int(scan_width) * int(height) - int(scan_height) * int(width)) > max(int(width), int(height)):
+        raise ValueError(f"env.scan_width x env.scan_height = {scan_width}x{scan_height} has another aspect ratio than "
+                         f"the wrist camera's {width}x{height}: the scan is the same lens at another resolution")
+    return int(scan_width), int(scan_height)
+
+
 class TammaRoomEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, task: str = "pick_place", layout: str | None = None, width: int = 320, height: int = 240,
                  control_hz: float = 10.0, episode_length: int | None = None, noise: bool = False,
                  scan_views: int = 20, room_views: int = 3, rig: str = "default", episode_log: str | None = None,
-                 max_relative_target: float | None = 0.2, max_tcp_speed_mps: float | None = 0.2):
+                 max_relative_target: float | None = 0.2, max_tcp_speed_mps: float | None = 0.2,
+                 scan_width: int | None = None, scan_height: int | None = None):
         from tamma_lerobot.robots.mobile_panda.kinematics import PandaKinematics
         from tamma_lerobot.sim.tamma_room import TammaRoomSim
 
@@ -114,7 +132,9 @@ class TammaRoomEnv(gym.Env):
             raise ValueError(f"env.task={task!r}: use one of {TASK_KINDS}")
         layout = resolve_layout(task, layout)
         self.task_kind, self.layout = task, layout
-        self.sim = TammaRoomSim(layout=layout, seed=0, width=width, height=height, control_hz=control_hz)
+        self.scan_size = scan_size(width, height, scan_width, scan_height)
+        self.sim = TammaRoomSim(layout=layout, seed=0, width=width, height=height, control_hz=control_hz,
+                                max_render_size=self.scan_size)
         self._max_episode_steps = int(episode_length or TASK_SECONDS[task] * control_hz)
         self.noise, self.scan_views, self.room_views, self.rig = noise, scan_views, room_views, rig
         self.episode_log = episode_log
@@ -180,7 +200,8 @@ class TammaRoomEnv(gym.Env):
         rigs.publish(self.rig, "base_map", sim_base_map(self.sim))
         rigs.publish(self.rig, "room_sim", self.sim)  # read only by policy.world=oracle (an upper bound)
         rigs.publish(self.rig, "policy_done", False)
-        views = sim_scan(self.sim, n_views=self.scan_views, room_views=self.room_views) if self.scan_views else []
+        views = sim_scan(self.sim, n_views=self.scan_views, room_views=self.room_views,
+                         size=self.scan_size) if self.scan_views else []
         if self.noise:  # the scan is taken with the same D435-like wrist camera
             from tamma_lerobot.sim.tamma_room.sensor_noise import noisy_depth
 
@@ -262,7 +283,8 @@ class TammaRoomEnvConfig(EnvConfig):
     """TaMMa's simulated room: ``task`` in pick_place, stack, pour, tidy_up, or long (the paper's
     four-subscene task: pour the shelf bottle into the pot, discard the bottle into the basket, put the
     sponge into the pot); ``layout`` three_tables (or four_subscenes; the long task's default); ``noise`` turns on the D435-like depth noise of the wrist camera;
-    ``scan_views`` per subscene for the episode's scan."""
+    ``scan_views`` per subscene for the episode's scan, recorded at ``scan_width`` x ``scan_height``
+    (default: the wrist camera's ``width`` x ``height``)."""
 
     task: str = "pick_place"
     layout: str | None = None  # None: four_subscenes for task=long, else three_tables
@@ -273,6 +295,8 @@ class TammaRoomEnvConfig(EnvConfig):
     noise: bool = False
     scan_views: int = 20
     room_views: int = 3
+    scan_width: int | None = None
+    scan_height: int | None = None
     rig: str = "default"
     episode_log: str | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
@@ -284,6 +308,7 @@ class TammaRoomEnvConfig(EnvConfig):
         if self.task not in TASK_KINDS:
             raise ValueError(f"env.task={self.task!r}: use one of {TASK_KINDS}")
         self.layout = resolve_layout(self.task, self.layout)
+        scan_size(self.width, self.height, self.scan_width, self.scan_height)  # a clear error now, not at reset
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),
@@ -297,7 +322,7 @@ class TammaRoomEnvConfig(EnvConfig):
         return {"task": self.task, "layout": self.layout, "width": self.width, "height": self.height,
                 "control_hz": float(self.fps), "episode_length": self.episode_length, "noise": self.noise,
                 "scan_views": self.scan_views, "room_views": self.room_views, "rig": self.rig,
-                "episode_log": self.episode_log}
+                "episode_log": self.episode_log, "scan_width": self.scan_width, "scan_height": self.scan_height}
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         if n_envs != 1 or use_async_envs:

@@ -91,10 +91,12 @@ def pose7_to_T(p) -> np.ndarray:
 
 
 def sim_scan(sim, n_views: int = 20, room_views: int = 3, targets: list[dict] | None = None, planner=None,
-             seed: int | None = None, subscenes: list[str] | None = None) -> list[RGBDView]:
+             seed: int | None = None, subscenes: list[str] | None = None,
+             size: tuple[int, int] | None = None) -> list[RGBDView]:
     """Scan every subscene of a ``TammaRoomSim`` (``n_views`` planned views each) plus ``room_views``
     overviews from the robot's current base pose. ``targets`` are the scan targets (rough subscene
-    positions ``{name, x, y, z}``; by default the simulated map app's POIs, within 10 cm)."""
+    positions ``{name, x, y, z}``; by default the simulated map app's POIs, within 10 cm). ``size`` =
+    (width, height) of the scan views (the wrist camera's own resolution by default)."""
     from tamma_lerobot.planning.arm import PandaPlanner
     from tamma_lerobot.robots.mobile_panda.backends import sim_base_map, sim_pois
     from tamma_lerobot.teleoperators.scanner.scan_plan import ScanTarget, plan_room_views, plan_views
@@ -109,15 +111,15 @@ def sim_scan(sim, n_views: int = 20, room_views: int = 3, targets: list[dict] | 
             continue
         target = ScanTarget.from_dict(t)
         for i, v in enumerate(plan_views(planner, grid, target, n_views=n_views)):
-            views.append(_render(sim, v.T_map_cam, target.name, f"{target.name}/{i:02d}", v.base_pose))
+            views.append(_render(sim, v.T_map_cam, target.name, f"{target.name}/{i:02d}", v.base_pose, size))
     if room_views:
         for i, v in enumerate(plan_room_views(planner, grid, sim.base_pose(), n_views=room_views)):
-            views.append(_render(sim, v.T_map_cam, "room", f"room/{i:02d}", v.base_pose))
+            views.append(_render(sim, v.T_map_cam, "room", f"room/{i:02d}", v.base_pose, size))
     return views
 
 
-def _render(sim, T_map_cam, subscene, name, base_pose) -> RGBDView:
-    f = sim.render_view(T_map_cam)
+def _render(sim, T_map_cam, subscene, name, base_pose, size=None) -> RGBDView:
+    f = sim.render_view(T_map_cam, size=size) if size is not None else sim.render_view(T_map_cam)
     return RGBDView(f["rgb"], f["depth"].astype(np.float32), np.asarray(f["T_map_cam"], float),
                     PinholeIntrinsics.from_dict(f["intrinsics"]), subscene,
                     {"name": name, "base_pose": tuple(float(x) for x in base_pose)})

@@ -642,12 +642,14 @@ def depth_hole_objects(view, depth, planes, inliers, taken, *, min_px: int = 10,
         # the support continues on both sides of the blob's lower third (a stereo shadow has the nearer
         # object that casts it on one side; a bowl's shadowed inside has its rim around it)
         low = ys_b >= ys_b.max() - max(2, (ys_b.max() - ys_b.min()) // 3)
+        step = max(1, int(round(W / 160)))  # 1-3 px beside the blob at 160 px width: the same distance at any size
         side_ok = []
         for sgn in (-1, 1):
             edge = {}
             for y_, x_ in zip(ys_b[low], xs_b[low], strict=True):
                 edge[y_] = min(edge.get(y_, x_), x_) if sgn < 0 else max(edge.get(y_, x_), x_)
-            pts_side = [(y_, x_ + sgn * dx) for y_, x_ in edge.items() for dx in (1, 2, 3) if 0 <= x_ + sgn * dx < W]
+            pts_side = [(y_, x_ + sgn * dx) for y_, x_ in edge.items() for dx in (step, 2 * step, 3 * step)
+                        if 0 <= x_ + sgn * dx < W]
             side_ok.append(np.mean([inliers[pk][y_, x_] for y_, x_ in pts_side]) if pts_side else 0.0)
         if min(side_ok) < 0.25:
             no(f"support not on both sides ({side_ok[0]:.2f}, {side_ok[1]:.2f})")

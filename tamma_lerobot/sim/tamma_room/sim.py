@@ -61,7 +61,7 @@ class TammaRoomSim:
     ``robots/mobile_panda/sim_world.md``."""
 
     def __init__(self, layout: str = "three_tables", seed: int | None = 0, width: int = 640,
-                 height: int = 480, control_hz: float = 10.0):
+                 height: int = 480, control_hz: float = 10.0, max_render_size: tuple[int, int] | None = None):
         if layout not in S.LAYOUTS:
             raise ValueError(f"unknown layout {layout!r}: use one of {S.LAYOUTS}")
         if not control_hz > 0:
@@ -69,7 +69,10 @@ class TammaRoomSim:
         self.layout_name = layout
         self.spec = S.LAYOUT_SPECS[layout]
         self.width, self.height = int(width), int(height)
-        self.model = mujoco.MjModel.from_xml_string(S.scene_xml(layout, self.width, self.height))
+        # the offscreen buffer holds the wrist size and any other size render_view(size=) will ask for
+        big = (max(self.width, int(max_render_size[0])), max(self.height, int(max_render_size[1]))) \
+            if max_render_size else (self.width, self.height)
+        self.model = mujoco.MjModel.from_xml_string(S.scene_xml(layout, *big))
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._dt = 1.0 / float(control_hz)
@@ -135,6 +138,7 @@ class TammaRoomSim:
         self._geom_label = np.array([idx[o] for o in self._geom_owner] + [0], dtype=np.int32)  # [-1] -> 0
 
         self._renderer: mujoco.Renderer | None = None
+        self._sized: dict[tuple[int, int], mujoco.Renderer] = {}  # (width, height) -> renderer of another size
         self._renderers: list = []
         self._vopt = mujoco.MjvOption()
         self._vopt.flags[mujoco.mjtVisFlag.mjVIS_ISLAND] = False  # on by default: it recolours by island
@@ -357,17 +361,39 @@ class TammaRoomSim:
         """Wrist camera pose, OpenCV axes (x right, y down, z forward): p_map = T @ p_cam."""
         return self._T_map_cam(self._cam_wrist)
 
-    def intrinsics(self) -> dict:
-        return geometry.camera_intrinsics(self.width, self.height)
+    def intrinsics(self, size: tuple[int, int] | None = None) -> dict:
+        """Pinhole intrinsics of the wrist camera (``size`` = (width, height): the same lens at another
+        resolution, as ``render_view(..., size=)`` renders it)."""
+        w, h = self._size(size)
+        return geometry.camera_intrinsics(w, h)
 
     # ---- rendering (perception-facing) ----------------------------------------------------------
-    def _get_renderer(self) -> mujoco.Renderer:
-        if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
-            if not self._renderers:
-                atexit.register(_close_renderers, self._renderers)
-            self._renderers.append(self._renderer)
-        return self._renderer
+    def _size(self, size) -> tuple[int, int]:
+        if size is None:
+            return self.width, self.height
+        w, h = (int(x) for x in size)
+        vis = self.model.vis.global_
+        if not (0 < w <= vis.offwidth and 0 < h <= vis.offheight):
+            raise ValueError(f"render size {w}x{h} is outside the simulator's offscreen buffer "
+                             f"{vis.offwidth}x{vis.offheight}: build TammaRoomSim with a larger width/height")
+        return w, h
+
+    def _get_renderer(self, size: tuple[int, int] | None = None) -> mujoco.Renderer:
+        w, h = self._size(size)
+        if (w, h) == (self.width, self.height):
+            if self._renderer is None:
+                self._renderer = self._new_renderer(w, h)
+            return self._renderer
+        if (w, h) not in self._sized:
+            self._sized[(w, h)] = self._new_renderer(w, h)
+        return self._sized[(w, h)]
+
+    def _new_renderer(self, w: int, h: int) -> mujoco.Renderer:
+        r = mujoco.Renderer(self.model, h, w)
+        if not self._renderers:
+            atexit.register(_close_renderers, self._renderers)
+        self._renderers.append(r)
+        return r
 
     def _camera_for(self, T_map_cam) -> tuple[int, np.ndarray]:
         if T_map_cam is None:
@@ -382,9 +408,9 @@ class TammaRoomSim:
         mujoco.mj_camlight(m, d)
         return self._cam_view, self._T_map_cam(self._cam_view)
 
-    def _render(self, T_map_cam) -> dict:
+    def _render(self, T_map_cam, size=None) -> dict:
         cam, T = self._camera_for(T_map_cam)
-        r = self._get_renderer()
+        r = self._get_renderer(size)
         r.update_scene(self.data, camera=cam, scene_option=self._vopt)
         rgb = r.render()
         r.enable_depth_rendering()
@@ -394,7 +420,7 @@ class TammaRoomSim:
             r.disable_depth_rendering()
         depth[(depth > geometry.DEPTH_FAR_M) | (depth < geometry.DEPTH_NEAR_M)] = 0.0
         return {"rgb": rgb, "depth": depth.astype(np.float32, copy=False), "T_map_cam": T,
-                "intrinsics": self.intrinsics()}
+                "intrinsics": self.intrinsics(size)}
 
     def render_wrist(self) -> dict:
         """The wrist RGB-D frame: rgb uint8 (H, W, 3), depth float32 (H, W) metric z-depth in metres
@@ -402,16 +428,19 @@ class TammaRoomSim:
         intrinsics (``geometry.camera_intrinsics(width, height)``)."""
         return self._render(None)
 
-    def render_view(self, T_map_cam: np.ndarray) -> dict:
-        """The same sensor placed anywhere (room overview and scan views): same dict as ``render_wrist``."""
-        return self._render(T_map_cam)
+    def render_view(self, T_map_cam: np.ndarray, size: tuple[int, int] | None = None) -> dict:
+        """The same sensor placed anywhere (room overview and scan views): same dict as ``render_wrist``;
+        ``size`` = (width, height) renders the same lens at another resolution (a scan recorded at a
+        higher resolution than the control stream)."""
+        return self._render(T_map_cam, size)
 
     # ---- ground truth (evaluators, oracles and tests only) --------------------------------------
-    def segmentation(self, T_map_cam: np.ndarray | None = None) -> dict:
-        """Ground-truth masks from the wrist camera (or a camera at ``T_map_cam``): ``labels`` int32
-        (H, W) indexing ``label_names`` (0 = none), ``geom_ids`` int32 (H, W) (-1 = none)."""
+    def segmentation(self, T_map_cam: np.ndarray | None = None, size: tuple[int, int] | None = None) -> dict:
+        """Ground-truth masks from the wrist camera (or a camera at ``T_map_cam``; ``size`` as in
+        ``render_view``): ``labels`` int32 (H, W) indexing ``label_names`` (0 = none), ``geom_ids``
+        int32 (H, W) (-1 = none)."""
         cam, _ = self._camera_for(T_map_cam)
-        r = self._get_renderer()
+        r = self._get_renderer(size)
         r.update_scene(self.data, camera=cam, scene_option=self._vopt)
         r.enable_segmentation_rendering()
         try:
@@ -553,6 +582,7 @@ class TammaRoomSim:
     def close(self) -> None:
         _close_renderers(self._renderers)
         self._renderer = None
+        self._sized.clear()
 
     def __enter__(self):
         return self

@@ -15,6 +15,8 @@ from tamma_lerobot.sim.tamma_room.oracle import (
     TASK_KINDS,
     OracleFailure,
     OracleTaskRunner,
+    fits_inside,
+    inside_spots,
     sample_tasks,
 )
 
@@ -50,6 +52,31 @@ def _check_result(res: dict) -> None:
     assert res["success"], res
     assert 0 < res["time_s"] < 300 and res["wall_s"] > 0
     assert res["max_track_err_rad"] < 0.02  # the servos follow the streamed trajectories
+
+
+@pytest.mark.parametrize("names", [["sponge", "toy_car", "duck", "red_cube", "blue_cube"],
+                                   ["red_cube", "green_cube", "blue_cube", "yellow_cube", "sponge", "toy_car"]])
+def test_a_full_table_packs_into_the_basket(names):
+    """Each object at the first spot ``inside_spots`` gives: every one fits inside the walls and
+    keeps 1 cm from the others. The grid that reached only half-way to the walls left the corners
+    empty and had no room for the fifth (sixth) object of these tables."""
+    from tamma_lerobot.sim.tamma_room import objects as O
+    from tamma_lerobot.sim.tamma_room import scene as S
+
+    cat = O.catalogue()
+    basket = cat["basket"]
+    placed = []
+    for name in names:
+        spots = inside_spots(cat[name], basket, placed)
+        assert spots, f"no room for {name} after {len(placed)} objects"
+        x, y, a, (neg_gap, _) = spots[0]
+        assert fits_inside(cat[name], basket, x, y, a) and -neg_gap >= 0.01
+        P = S.place_polygon(cat[name].footprint, x, y, a)
+        assert all(S.convex_gap(P, Q) >= 0.01 for Q in placed)
+        placed.append(P)
+    # the first object goes into a corner (within 3 cm of two walls), not the middle
+    hx, hy = basket.interior.dims[:2]
+    assert np.abs(placed[0][:, 0]).max() > hx - 0.03 and np.abs(placed[0][:, 1]).max() > hy - 0.03
 
 
 def test_sample_tasks_are_cross_table(sim):

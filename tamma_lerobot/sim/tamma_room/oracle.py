@@ -677,24 +677,10 @@ class OracleTaskRunner:
                     Tl = np.linalg.solve(Tc, o2["T_map_obj"])
                     fp = self.spec(n2).footprint
                     others.append(S.place_polygon(fp, Tl[0, 3], Tl[1, 3], _yaw(Tl)))
-            it = self.spec(inside).interior
-            span = (it.dims[0], it.dims[1]) if it.kind == "box" else (it.profile[0][1], it.profile[0][1])
-            cells = [(0.0, 0.0)] + [(fx * span[0] * 0.5, fy * span[1] * 0.5) for fx in (-1, -0.5, 0, 0.5, 1)
-                                    for fy in (-1, 0, 1) if (fx, fy) != (0, 0)]
             scored = []
-            for x, y in cells:
-                for a in yaws:
-                    if not self._fits_inside(name, inside, x, y, a):
-                        continue
-                    P = S.place_polygon(spec.footprint, x, y, a)
-                    gap = min((S.convex_gap(P, Q) for Q in others), default=1.0)
-                    if gap < 0.01:
-                        continue
-                    # roomy spots first; in a box (the basket) the corners first, so that later objects
-                    # still find room; in a round container the middle
-                    pack = -(abs(x) / span[0] + abs(y) / span[1]) if it.kind == "box" else math.hypot(x, y)
-                    for z in sorted({z_low, z_high}):
-                        scored.append((z, -min(gap, 0.03), round(pack, 6), Tc @ _trans(x, y, z) @ _rot_z(a)))
+            for x, y, a, key in inside_spots(spec, self.spec(inside), others, yaws):
+                for z in sorted({z_low, z_high}):
+                    scored.append((z, *key, Tc @ _trans(x, y, z) @ _rot_z(a)))
             scored.sort(key=lambda s: s[:3])
             goals = [s[3] for s in scored]
             if not goals:
@@ -1153,6 +1139,39 @@ def task_success(sim, task: dict, todo: list[str] | None = None) -> bool:
         return bool(todo) and all(object_inside(objs, specs[into], n, into) if container else
                                   object_on(objs, specs[into], n, into) for n in todo)
     raise ValueError(f"unknown task kind {kind!r}: use one of {TASK_KINDS}")
+
+
+def inside_spots(spec, container_spec, others=(), yaws=None, min_gap_m: float = 0.01) -> list[tuple]:
+    """Where ``spec``'s object can stand inside ``container_spec``: ``(x, y, yaw, key)`` in the
+    container frame, best first by ``key`` = (-gap to the nearest of ``others`` (footprint polygons in
+    the container frame) capped at 3 cm, packing order). Every spot fits inside the walls
+    (``fits_inside``) and keeps ``min_gap_m`` from the others.
+
+    Candidates: a 7 x 5 grid (box) whose outer cells put the object against the walls (its narrow
+    half-width from them), so that the first objects take the corners and the middle stays free for
+    the later ones, and the centre. In a box the corners come first; in a round container the middle."""
+    it = container_spec.interior
+    yaws = [k * math.pi / 4 for k in range(8)] if yaws is None else list(yaws)
+    span = (it.dims[0], it.dims[1]) if it.kind == "box" else (it.profile[0][1], it.profile[0][1])
+    fp = np.asarray(spec.footprint, float)
+    narrow = float(min(np.abs(fp[:, 0]).max(), np.abs(fp[:, 1]).max()))
+    reach = [max(0.0, s - narrow - 0.009) for s in span]  # the fits_inside margin (8 mm) and a mm more
+    fx = (-1, -2 / 3, -1 / 3, 0, 1 / 3, 2 / 3, 1) if it.kind == "box" else (-1, -0.5, 0, 0.5, 1)
+    fy = (-1, -0.5, 0, 0.5, 1)
+    cells = [(0.0, 0.0)] + [(a * reach[0], b * reach[1]) for a in fx for b in fy if (a, b) != (0, 0)]
+    out = []
+    for x, y in cells:
+        for a in yaws:
+            if not fits_inside(spec, container_spec, x, y, a):
+                continue
+            P = S.place_polygon(fp, x, y, a)
+            gap = min((S.convex_gap(P, Q) for Q in others), default=1.0)
+            if gap < min_gap_m:
+                continue
+            pack = -(abs(x) / span[0] + abs(y) / span[1]) if it.kind == "box" else math.hypot(x, y)
+            out.append((x, y, a, (-min(gap, 0.03), round(pack, 6))))
+    out.sort(key=lambda s: s[3])
+    return out
 
 
 def fits_inside(spec, container_spec, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> bool:

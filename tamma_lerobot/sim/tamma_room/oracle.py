@@ -635,9 +635,6 @@ class OracleTaskRunner:
         it = self.spec(name).interior
         return float(it.profile[0][0] if it.kind == "revolved" else it.dims[2])
 
-    def _fits_inside(self, obj: str, container: str, x: float, y: float, yaw: float) -> bool:
-        return fits_inside(self.spec(obj), self.spec(container), x, y, yaw)
-
     def _place_goals(self, name: str, on=None, inside=None, at=None, table=None
                      ) -> tuple[list, np.ndarray, list]:
         """Candidate object poses (map) for the placement, the point to drive to and the planner names

@@ -101,6 +101,12 @@ def failure_cause(row: dict) -> str:
         return "abort: " + msg.split(":")[0][:40]
     if stage:
         return f"stage {stage}"
+    judge = row.get("judge")
+    if judge:  # the env's success test in its parts, at the episode's end
+        names = {"goal": "goal not met in the simulator", "let_go": "gripper still closed",
+                 "still": "something still moving"}
+        failed = [names.get(k, k) for k, ok in judge.items() if not ok]
+        return "the runner finished: " + (", ".join(failed) if failed else "judged too late")
     return "time limit or not judged a success (the runner finished)"
 
 

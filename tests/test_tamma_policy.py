@@ -136,6 +136,38 @@ def test_env_observation_action_and_ground_truth_success():
         env.close()
 
 
+def test_the_last_step_is_judged_whatever_its_number_and_a_failure_logs_why(tmp_path):
+    """The env judges success twice a second (every 5th step); when the policy says it is done on
+    another step, that step is judged too (a finished task was counted a failure before), and a
+    failed episode's log line says which part of the test failed."""
+    import json
+
+    from tamma_lerobot import rig
+    from tamma_lerobot.envs.tamma_room import TammaRoomEnv
+
+    log = tmp_path / "episodes.jsonl"
+    env = TammaRoomEnv(task="stack", width=64, height=48, scan_views=0, room_views=0, rig="test_final_judge",
+                       episode_log=str(log))
+    try:
+        env.reset(seed=2)
+        env._judge = lambda: {"goal": True, "let_go": True, "still": True}  # the goal holds from now on
+        hold = np.r_[env.sim.arm_q(), 0.08, 0.0, 0.0].astype(np.float32)
+        for _ in range(2):  # steps 1 and 2: not judged
+            assert env.step(hold)[2] is False
+        rig.publish("test_final_judge", "policy_done", True)
+        _, _, term, trunc, info = env.step(hold)  # step 3: the policy is done, so it is judged
+        assert term and not trunc and info["is_success"]
+        env.reset(seed=2)
+        env._judge = lambda: {"goal": True, "let_go": True, "still": False}
+        rig.publish("test_final_judge", "policy_done", True)
+        _, _, term, trunc, info = env.step(hold)
+        assert trunc and not term and not info["is_success"]
+        last = json.loads(log.read_text().splitlines()[-1])
+        assert last["success"] is False and last["judge"] == {"goal": True, "let_go": True, "still": False}
+    finally:
+        env.close()
+
+
 def test_perceived_runner_on_a_copied_world_solves_a_stack_through_the_policy_link():
     """The runner sees only the WorldModel (copied from ground truth here) and the robot's
     observations, through the same RobotLink the policy uses; the env judges."""

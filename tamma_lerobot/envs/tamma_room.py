@@ -239,23 +239,32 @@ class TammaRoomEnv(gym.Env):
         self.sim.set_base_velocity(v, w)
         self.sim.step()
         self._steps += 1
-        success = self._success()
+        last = self._steps >= self._max_episode_steps or bool(rigs.get(self.rig, "policy_done"))
+        success = self._success(final=last)
         if success and self._completion is None:
             self._completion = float(self.sim.time_s)
-        truncated = not success and (self._steps >= self._max_episode_steps or bool(rigs.get(self.rig, "policy_done")))
+        truncated = not success and last
         if (success or truncated) and self.episode_log:
             self._log(success)
         return self._observation(), float(success), success, truncated, self._info(success)
 
-    def _success(self) -> bool:
+    def _success(self, final: bool = False) -> bool:
+        """Judged twice a second (a few ms each), and at the episode's last step whatever its number
+        (the policy may say it is done at any step)."""
+        if self._steps % 5 and self.task_kind != "pour" and not final:
+            return False
+        return all(self._judge().values())
+
+    def _judge(self) -> dict[str, bool]:
+        """The success test in its parts: the task's goal holds in the simulator (``task_success``)
+        and, except for pour, the gripper has let go (wider than 3 cm) and nothing moves."""
         from tamma_lerobot.sim.tamma_room.oracle import task_success
 
-        if self._steps % 5 and self.task_kind != "pour":  # judged twice a second: it is a few ms
-            return False
-        ok = task_success(self.sim, self.task, self._todo)
-        if ok and self.task_kind != "pour":
-            ok = self.sim.gripper_width() > 0.03 and self.sim.is_stable()  # let go, and it stays there
-        return bool(ok)
+        parts = {"goal": bool(task_success(self.sim, self.task, self._todo))}
+        if self.task_kind != "pour":
+            parts["let_go"] = bool(self.sim.gripper_width() > 0.03)
+            parts["still"] = bool(self.sim.is_stable())
+        return parts
 
     def _log(self, success: bool) -> None:
         rec = {"task_kind": self.task_kind, "seed": self._seed, "room_seed": self.sim.episode_seed,
@@ -264,6 +273,8 @@ class TammaRoomEnv(gym.Env):
         if self._clock0 is not None:  # process CPU (all threads: policy, planners, simulator) and wall
             rec["cpu_s"] = round(time.process_time() - self._clock0[0], 1)
             rec["wall_s"] = round(time.perf_counter() - self._clock0[1], 1)
+        if not success:  # which part of the success test failed at the end
+            rec["judge"] = self._judge()
         policy_report = rigs.get(self.rig, "policy_report")
         if policy_report:
             rec["policy"] = policy_report

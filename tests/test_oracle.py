@@ -109,6 +109,7 @@ def test_pick_place_across_tables(sim, planner):
     assert _bottom_in(sim, "blue_cup", "plate")
     assert after["blue_cup"]["T_map_obj"][2, 2] > 0.95  # upright
     assert sim.is_stable() and sim.gripper_width() > 0.03 and runner.held is None
+    assert not sim.objects_touching_robot()  # let go, as the env's success test reads it
     for name in before:  # nothing else was knocked off its table
         if name != "blue_cup":
             moved = after[name]["T_map_obj"][:3, 3] - before[name]["T_map_obj"][:3, 3]

@@ -352,7 +352,7 @@ def test_gripper_grasps_and_lifts(sims, ik, name, grasp_z):
         q = _solve(sim, ik, _top_down(pc + [0, 0, z], gyaw), q)
         _move(sim, q, 2)
     _move(sim, q, 1, hold=2)
-    assert not sim.arm_contacts()
+    assert not sim.arm_contacts() and not sim.objects_touching_robot()
     z0 = sim.data.xpos[sim._obj_body[name]][2]
     sim.set_gripper(0.0)
     for _ in range(8):
@@ -367,6 +367,7 @@ def test_gripper_grasps_and_lifts(sims, ik, name, grasp_z):
     assert sim.data.xpos[b][2] - z0 == pytest.approx(0.10, abs=0.01)  # carried, not dropped
     assert sim.data.xmat[b][8] > 0.99  # still upright
     assert abs(sim.gripper_width() - w) < 0.003  # nothing slipped out
+    assert sim.objects_touching_robot() == {name}  # what the env's success test reads as "not let go"
     if name == "bottle":
         assert sim.liquid_in("bottle") == 300.0
 

@@ -257,12 +257,14 @@ class TammaRoomEnv(gym.Env):
 
     def _judge(self) -> dict[str, bool]:
         """The success test in its parts: the task's goal holds in the simulator (``task_success``)
-        and, except for pour, the gripper has let go (wider than 3 cm) and nothing moves."""
+        and, except for pour, the robot has let go (neither arm nor gripper touches any object) and
+        nothing moves. (The gripper's width is no test of letting go: a cup held by its rim is
+        released at ~2 cm.)"""
         from tamma_lerobot.sim.tamma_room.oracle import task_success
 
         parts = {"goal": bool(task_success(self.sim, self.task, self._todo))}
         if self.task_kind != "pour":
-            parts["let_go"] = bool(self.sim.gripper_width() > 0.03)
+            parts["let_go"] = not self.sim.objects_touching_robot()
             parts["still"] = bool(self.sim.is_stable())
         return parts
 

@@ -572,6 +572,20 @@ class TammaRoomSim:
                 out.append((m.geom(a).name, m.geom(b).name))
         return out
 
+    def objects_touching_robot(self) -> set[str]:
+        """Names of the room's objects that the arm or gripper touches now (ground truth: whether the
+        robot has let go of what it placed)."""
+        d = self.data
+        out = set()
+        for i in range(d.ncon):
+            g1, g2 = (int(v) for v in d.contact.geom[i])
+            r1, r2 = g1 in self._robot_geoms, g2 in self._robot_geoms
+            if r1 != r2:
+                name = self.label_names[self._geom_label[g2 if r1 else g1]]
+                if name in self.object_specs:
+                    out.add(name)
+        return out
+
     def is_stable(self, lin_tol: float = STABLE_LIN_MPS, ang_tol: float = STABLE_ANG_RPS) -> bool:
         """Every object and liquid particle moves slower than ``lin_tol`` m/s and ``ang_tol`` rad/s."""
         v = self.data.qvel[self._obj_dofs].reshape(-1, 6)

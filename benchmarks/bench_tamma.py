@@ -120,7 +120,7 @@ def published(results: dict) -> dict:
     return {"success": {tuple(k.split("/")): v for k, v in old["success"].items() if keep(k)},
             "stage": {t: row for t, row in old.get("stage_rows_ours", {}).items() if keep(f"{t}/ours")},
             "failures": {tuple(k.split("/")): row for k, row in old.get("failure_rows", {}).items() if keep(k)},
-            "sequential": old.get("sequential_rows", []) if keep("stack/ours") and keep("stack/sequential") else []}
+            "sequential": old.get("sequential_rows", []) if keep("stack/sequential") else []}
 
 
 def _max(xs):

@@ -119,7 +119,7 @@ def sim_scan(sim, n_views: int = 20, room_views: int = 3, targets: list[dict] | 
 
 
 def _render(sim, T_map_cam, subscene, name, base_pose, size=None) -> RGBDView:
-    f = sim.render_view(T_map_cam, size=size) if size is not None else sim.render_view(T_map_cam)
+    f = sim.render_view(T_map_cam, size=size)
     return RGBDView(f["rgb"], f["depth"].astype(np.float32), np.asarray(f["T_map_cam"], float),
                     PinholeIntrinsics.from_dict(f["intrinsics"]), subscene,
                     {"name": name, "base_pose": tuple(float(x) for x in base_pose)})

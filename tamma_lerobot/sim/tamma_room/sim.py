@@ -137,8 +137,7 @@ class TammaRoomSim:
         idx = {n: i for i, n in enumerate(self.label_names)}
         self._geom_label = np.array([idx[o] for o in self._geom_owner] + [0], dtype=np.int32)  # [-1] -> 0
 
-        self._renderer: mujoco.Renderer | None = None
-        self._sized: dict[tuple[int, int], mujoco.Renderer] = {}  # (width, height) -> renderer of another size
+        self._by_size: dict[tuple[int, int], mujoco.Renderer] = {}  # (width, height) -> its renderer
         self._renderers: list = []
         self._vopt = mujoco.MjvOption()
         self._vopt.flags[mujoco.mjtVisFlag.mjVIS_ISLAND] = False  # on by default: it recolours by island
@@ -380,20 +379,12 @@ class TammaRoomSim:
 
     def _get_renderer(self, size: tuple[int, int] | None = None) -> mujoco.Renderer:
         w, h = self._size(size)
-        if (w, h) == (self.width, self.height):
-            if self._renderer is None:
-                self._renderer = self._new_renderer(w, h)
-            return self._renderer
-        if (w, h) not in self._sized:
-            self._sized[(w, h)] = self._new_renderer(w, h)
-        return self._sized[(w, h)]
-
-    def _new_renderer(self, w: int, h: int) -> mujoco.Renderer:
-        r = mujoco.Renderer(self.model, h, w)
-        if not self._renderers:
-            atexit.register(_close_renderers, self._renderers)
-        self._renderers.append(r)
-        return r
+        if (w, h) not in self._by_size:
+            if not self._renderers:
+                atexit.register(_close_renderers, self._renderers)
+            self._by_size[(w, h)] = mujoco.Renderer(self.model, h, w)
+            self._renderers.append(self._by_size[(w, h)])
+        return self._by_size[(w, h)]
 
     def _camera_for(self, T_map_cam) -> tuple[int, np.ndarray]:
         if T_map_cam is None:
@@ -595,8 +586,7 @@ class TammaRoomSim:
 
     def close(self) -> None:
         _close_renderers(self._renderers)
-        self._renderer = None
-        self._sized.clear()
+        self._by_size.clear()
 
     def __enter__(self):
         return self

@@ -103,7 +103,7 @@ def failure_cause(row: dict) -> str:
         return f"stage {stage}"
     judge = row.get("judge")
     if judge:  # the env's success test in its parts, at the episode's end
-        names = {"goal": "goal not met in the simulator", "let_go": "gripper still closed",
+        names = {"goal": "goal not met in the simulator", "let_go": "the robot still touches an object",
                  "still": "something still moving"}
         failed = [names.get(k, k) for k, ok in judge.items() if not ok]
         return "the runner finished: " + (", ".join(failed) if failed else "judged too late")

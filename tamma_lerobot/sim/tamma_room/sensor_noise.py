@@ -61,10 +61,9 @@ def _frame_parts(frame):
     return np.asarray(depth, np.float32), np.asarray(T, float), float(fx)
 
 
-def material_mask(sim, T_map_cam, names, size: tuple[int, int] | None = None) -> np.ndarray:
-    """(H, W) bool: pixels of the named objects seen from ``T_map_cam`` (ground-truth segmentation;
-    ``size`` = (width, height) of the frame, the simulator's own by default)."""
-    seg = sim.segmentation(T_map_cam, size=size)
+def material_mask(sim, T_map_cam, names) -> np.ndarray:
+    """(H, W) bool: pixels of the named objects seen from ``T_map_cam`` (ground-truth segmentation)."""
+    seg = sim.segmentation(T_map_cam)
     idx = [seg["label_names"].index(n) for n in names if n in seg["label_names"]]
     return np.isin(seg["labels"], idx) if idx else np.zeros(seg["labels"].shape, bool)
 

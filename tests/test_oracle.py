@@ -153,6 +153,45 @@ def test_walled_in_object_fails_with_a_clear_stage(sim, planner):
         runner.pick("teapot")
 
 
+def test_a_put_down_where_the_hand_drives_is_refused(sim, planner):
+    """A tall bottle set down under where the hand is in the driving pose (READY_Q, same base pose):
+    the arm lets go and can never get home (the long task stopped so after pouring in 2 of 3 rooms).
+    ``_blocks_home`` says so there, not 30 cm further out, and not for a spot the hand only passes."""
+    from tamma_lerobot.planning import grasps as G
+    from tamma_lerobot.sim.tamma_room.oracle import READY_Q, Held
+
+    sim.reset(0)
+    runner = OracleTaskRunner(sim, planner=planner)
+    o = _gt(sim)["bottle"]
+    g = G.grasps("bottle", o["size"])[0]
+    runner.held = Held("bottle", g, 0.06, np.linalg.inv(g.T_obj_tcp))
+    runner._mirror()
+    tcp = planner.fk(READY_Q)[:3, 3]
+    under = np.eye(4)
+    under[:3, 3] = (tcp[0], tcp[1], tcp[2] - o["size"][2] + 0.10)  # its top in the palm
+    assert runner._blocks_home(under)
+    out = under.copy()
+    out[0, 3] += 0.30
+    assert not runner._blocks_home(out)
+    low = under.copy()
+    low[2, 3] -= 0.15  # its top 5 cm below the fingertips
+    assert not runner._blocks_home(low)
+    assert "_placed" not in planner.objects()  # the probe leaves the planner's scene as it was
+    runner.held = None
+
+
+def test_a_bottle_for_the_basket_is_held_level_by_its_neck(sim):
+    """Into a deep container the bottle is held by its neck (the hand stays above the rim), level:
+    the 30-deg pitched neck grip closes its lower pad on the shoulder's cone and the bottle squeezed
+    out while the base drove (long task room 101)."""
+    sim.reset(0)
+    runner = OracleTaskRunner(sim)
+    o = _gt(sim)["bottle"]
+    deep = [g.name for g in runner._grasp_candidates(o, "deep")]
+    assert len(deep) == 8 and all(n.startswith("bottle/neck/") and n.endswith("/pitch=0") for n in deep)
+    assert any("pitch=30" in g.name for g in runner._grasp_candidates(o, "place"))
+
+
 @pytest.mark.slow
 def test_pour_fills_the_mug(sim, planner):
     sim.reset(0)

@@ -168,6 +168,25 @@ def test_the_last_step_is_judged_whatever_its_number_and_a_failure_logs_why(tmp_
         env.close()
 
 
+def test_after_pouring_the_robot_believes_the_bottle_empty_and_the_cup_full():
+    """The robot cannot weigh containers: it believes the pour's source full until the pouring
+    motion has run, then empty, its content in the target. Believed full after pouring, the bottle
+    had to stay upright while put down and carried to the basket (the long task's step 2 found no
+    upright way into the basket)."""
+    from tamma_lerobot.policies.tamma.runner import PerceptionTaskRunner, WorldModel
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+    with TammaRoomSim(seed=0, width=64, height=48) as sim:
+        sim.reset(0)
+        world = WorldModel(objects={o["name"]: o for o in sim.ground_truth_objects()},
+                           tables={t["name"]: t for t in sim.ground_truth_tables()})
+        runner = PerceptionTaskRunner(sim, world, pour_source="bottle")
+        assert runner._has_liquid("bottle") and runner._cup_ml("green_mug") == 0.0
+        runner._poured("bottle", "green_mug")
+        assert not runner._has_liquid("bottle") and runner._has_liquid("green_mug")
+        assert runner._cup_ml("green_mug") == 300.0 and runner._cup_ml("white_mug") == 0.0
+
+
 def test_perceived_runner_on_a_copied_world_solves_a_stack_through_the_policy_link():
     """The runner sees only the WorldModel (copied from ground truth here) and the robot's
     observations, through the same RobotLink the policy uses; the env judges."""

@@ -14,7 +14,7 @@ from the simulator's ground truth. ``PerceptionTaskRunner`` replaces every one o
 - a held object is where the grasp put it relative to the hand, centred between the fingers when
   they close (they push it there); after release it stays where it was let go. Whether something is still held is read from the gripper opening (the fingers did not
   close fully), not from ground truth;
-- liquid: the object of a pour holds liquid until it has been poured.
+- liquid: the object of a pour holds liquid until it has been poured; then the target holds it.
 """
 
 from __future__ import annotations
@@ -200,9 +200,16 @@ class PerceptionTaskRunner(OracleTaskRunner):
             goals = [T] + [g for g in goals if np.linalg.norm(g[:3, 3] - T[:3, 3]) > 1e-6]
         return goals, point, touch
 
+    def _poured(self, bottle: str, cup: str) -> None:
+        """The robot cannot weigh the cup: after tilting the bottle to 140 deg and holding it there,
+        it believes the bottle's whole content went into the cup (and the bottle is empty: carried on
+        and put down, it need not be kept upright any more)."""
+        liq = self.world.liquid
+        liq[cup] = liq.get(cup, 0.0) + liq.get(bottle, 0.0)
+        liq[bottle] = 0.0
+
     def _cup_ml(self, cup: str) -> float:
-        """The robot cannot weigh the cup: it believes the whole content of the pour's source went in."""
-        return max(self.world.liquid.values(), default=0.0)
+        return self._liquid_ml(cup)
 
     def _grasped_pose(self, name: str, T_tcp_obj: np.ndarray) -> np.ndarray:
         """Closing parallel fingers centres what they hold between them: the object's centre moves

@@ -374,6 +374,9 @@ class OracleTaskRunner:
         """Liquid in the pour's target (ml)."""
         return float(self.sim.liquid_in(cup))
 
+    def _poured(self, bottle: str, cup: str) -> None:
+        """The pouring motion has run (here: nothing to do, the simulator knows where the liquid is)."""
+
     def _has_liquid(self, name: str) -> bool:
         """A container with liquid in it (kept upright while it moves)."""
         return self.spec(name).interior is not None and self._liquid_ml(name) > 0.0
@@ -474,6 +477,11 @@ class OracleTaskRunner:
             cands = G.grasps("bottle", size, neck_diameter_m=2 * (spec.params["neck_inner_radius"] + 0.003))
             if purpose == "pour":  # a level grip on the body: tilting it then only rolls the wrist
                 cands = [g for g in cands if g.name.startswith("bottle/body") and g.name.endswith("pitch=0")]
+            elif purpose == "deep":
+                # into a basket: by the neck (the hand stays above the rim), level: pitched 30 deg, the
+                # lower pad closes on the shoulder's cone and the bottle squeezes out while driving
+                level = [g for g in cands if g.name.startswith("bottle/neck") and g.name.endswith("pitch=0")]
+                cands = level or cands
             return cands
         if cat == "toy" and spec.params.get("kind") == "duck":
             # the toy primitive pinches at half height, above the duck's round body: squeezed, the
@@ -754,7 +762,7 @@ class OracleTaskRunner:
             w0 = pl.finger_width_m
             pl.finger_width_m = self._release_width()  # the fingers open a little there
             try:
-                if pl.in_collision(q_pl):
+                if pl.in_collision(q_pl) or self._blocks_home(T_am @ T_map_obj):
                     continue
             finally:
                 pl.finger_width_m = w0
@@ -762,6 +770,19 @@ class OracleTaskRunner:
             if len(out) >= max_results:
                 break
         return sorted(out, key=lambda s: s[0])
+
+    def _blocks_home(self, T_arm_obj: np.ndarray) -> bool:
+        """The held object put down at ``T_arm_obj`` would stand where the hand is in the driving pose
+        (``READY_Q``, from the same base pose): the arm could let go but never get home. A tall
+        bottle put down 45 cm in front of the base does that."""
+        pl, h = self.planner, self.held
+        o = self.objects()[h.name]
+        G.add_object(pl, "_placed", o["category"], o["size"], T_arm_obj)
+        try:
+            pairs = pl.collision_pairs(READY_Q)
+        finally:
+            pl.remove("_placed")
+        return any("_placed" in p and h.name not in p for p in pairs)
 
     def place(self, name: str | None = None, on: str | None = None, inside: str | None = None, at=None,
               table: str | None = None) -> dict:
@@ -964,6 +985,7 @@ class OracleTaskRunner:
         self._execute(self._timed(tp, W_up[::-1], velocity_scaling=0.4, max_tcp_speed_mps=0.15),
                       allowed=(bottle,))
         self._settle()
+        self._poured(bottle, cup)
         poured = self._cup_ml(cup)
         if not self._holding(bottle):
             self._abort_hold()

@@ -5,6 +5,7 @@ optimising against the sequential order.
     python benchmarks/bench_tamma.py                       # 10 episodes per task, both variants
     python benchmarks/bench_tamma.py --tasks long --episodes 3   # the four-subscene long task
     python benchmarks/bench_tamma.py --episodes 2 --tasks stack pick_place --variants ours
+    python benchmarks/bench_tamma.py --tasks tidy_up --variants ours_star --resume   # 7 rooms kept: run 3 more
 
 Each run is ``lerobot-eval --policy.type=tamma --env.type=tamma_room --env.task=<task>`` with an
 ``--env.episode_log`` whose lines carry the policy's stage report. Each task/variant's episode
@@ -39,6 +40,28 @@ VARIANTS = {"ours": ["--policy.depth_completion=shape_prior"], "ours_star": ["--
             "ours_16views": ["--policy.depth_completion=shape_prior", "--env.scan_views=16"]}
 
 
+def _commit() -> str | None:
+    """The code's commit (BENCH_COMMIT when run from a copy of the tree without .git)."""
+    if os.environ.get("BENCH_COMMIT"):
+        return os.environ["BENCH_COMMIT"]
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True,
+                              check=True).stdout.strip() or None
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def resumable(rows: list[dict], a) -> list[dict]:
+    """The committed rows a ``--resume`` run extends: episodes ``a.seed``, ``a.seed + 1``... in order,
+    at this run's scan resolution (anything else is run again from the start)."""
+    keep = []
+    for k, r in enumerate(rows):
+        if r.get("seed") != a.seed + k or r.get("scan_resolution", "160x120") != scan_resolution(a):
+            break
+        keep.append(r)
+    return keep
+
+
 def run(task: str, variant: str, a, out: Path) -> list[dict]:
     d = out / f"{task}_{variant}"
     log = d / "episodes.jsonl"
@@ -46,6 +69,12 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
         rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
         if len(rows) >= a.episodes:
             return _keep(task, variant, rows[: a.episodes])
+    done = []
+    if a.resume and (RESULTS / f"{task}_{variant}.jsonl").exists():
+        done = resumable([json.loads(x) for x in (RESULTS / f"{task}_{variant}.jsonl").read_text().splitlines()
+                          if x.strip()], a)[: a.episodes]
+        if len(done) == a.episodes:
+            return _keep(task, variant, done)
     if d.exists():
         import shutil
 
@@ -58,18 +87,20 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
            *([] if any(x.startswith("--env.scan_views=") for x in VARIANTS[variant]) else [f"--env.scan_views={a.scan_views}"]),
            "--env.room_views=0", f"--env.noise={str(a.noise).lower()}", f"--env.episode_log={log}",
            f"--policy.refine_iters={a.refine_iters}", f"--policy.cache_dir={out / 'cache'}",
-           f"--eval.n_episodes={a.episodes}", "--eval.batch_size=1", "--eval.use_async_envs=false",
-           "--policy.device=cpu", f"--output_dir={d / 'eval'}", f"--seed={a.seed}", *VARIANTS[variant]]
+           f"--eval.n_episodes={a.episodes - len(done)}", "--eval.batch_size=1", "--eval.use_async_envs=false",
+           "--policy.device=cpu", f"--output_dir={d / 'eval'}", f"--seed={a.seed + len(done)}", *VARIANTS[variant]]
     t = time.perf_counter()
     with open(d / "eval.log", "w") as f:
         rc = subprocess.call([str(c) for c in cmd], stdout=f, stderr=subprocess.STDOUT, env=env, cwd=d)
     if rc != 0:
         raise SystemExit(f"lerobot-eval failed ({rc}) for {task}/{variant}; see {d / 'eval.log'}")
-    rows = [json.loads(x) | {"scan_resolution": scan_resolution(a)} for x in log.read_text().splitlines() if x.strip()]
+    stamp = {"scan_resolution": scan_resolution(a), "commit": _commit()}
+    rows = [json.loads(x) | stamp for x in log.read_text().splitlines() if x.strip()]
     info = json.loads((d / "eval" / "eval_info.json").read_text())
     pc = info["per_group"]["tamma_room"]["pc_success"]
-    print(f"{task:10s} {variant:10s} {pc:5.1f}% of {len(rows)} in {time.perf_counter() - t:.0f} s", flush=True)
-    return _keep(task, variant, rows)
+    print(f"{task:10s} {variant:10s} {pc:5.1f}% of {len(rows)} in {time.perf_counter() - t:.0f} s"
+          + (f" (after {len(done)} earlier episodes)" if done else ""), flush=True)
+    return _keep(task, variant, done + rows)
 
 
 def scan_resolution(a) -> str:
@@ -232,6 +263,9 @@ def main() -> None:
     ap.add_argument("--clean", dest="noise", action="store_false",
                     help="no D435-like depth noise (default: noise on the scan and the wrist camera, as on the robot)")
     ap.add_argument("--force", action="store_true")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the committed episodes of a task/variant (seeds from --seed on, same scan) and run "
+                         "only the missing ones")
     ap.add_argument("--no-doc", action="store_true")
     ap.add_argument("--table-only", action="store_true", help="tabulate the runs already in --out, run nothing")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_tamma"))

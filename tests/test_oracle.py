@@ -187,9 +187,15 @@ def test_a_bottle_for_the_basket_is_held_level_by_its_neck(sim):
     sim.reset(0)
     runner = OracleTaskRunner(sim)
     o = _gt(sim)["bottle"]
-    deep = [g.name for g in runner._grasp_candidates(o, "deep")]
-    assert len(deep) == 8 and all(n.startswith("bottle/neck/") and n.endswith("/pitch=0") for n in deep)
+    deep = runner._grasp_candidates(o, "deep")
+    assert len(deep) == 8 and all(g.name.startswith("bottle/neck/") and g.name.endswith("/pitch=0") for g in deep)
     assert any("pitch=30" in g.name for g in runner._grasp_candidates(o, "place"))
+    # half-way up the neck (17.5-21 cm), not at 0.8 of the height (16.8 cm: the shoulder's cone)
+    p = sim.object_specs["bottle"].params
+    for g in deep:
+        z = float(g.T_obj_tcp[2, 3])
+        assert p["neck_z"] + 0.012 < z < p["height"] - 0.012, (g.name, z)
+        assert g.object_width_m == pytest.approx(2 * (p["neck_inner_radius"] + 0.003))
 
 
 @pytest.mark.slow

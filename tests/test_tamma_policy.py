@@ -187,6 +187,38 @@ def test_after_pouring_the_robot_believes_the_bottle_empty_and_the_cup_full():
         assert runner._cup_ml("green_mug") == 300.0 and runner._cup_ml("white_mug") == 0.0
 
 
+def test_a_put_down_object_is_believed_upright_on_its_support():
+    """Let go over a support, the object is believed standing on it where the hand let go: its
+    height in the hand carried the perceived pose's error (and a tilt), the support's height is
+    known. A drop (no support named) keeps the pose the hand had."""
+    from tamma_lerobot.planning import grasps as G
+    from tamma_lerobot.policies.tamma.runner import PerceptionTaskRunner, WorldModel
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+    from tamma_lerobot.sim.tamma_room.oracle import Held
+
+    with TammaRoomSim(seed=0, width=64, height=48) as sim:
+        sim.reset(0)
+        world = WorldModel(objects={o["name"]: o for o in sim.ground_truth_objects()},
+                           tables={t["name"]: t for t in sim.ground_truth_tables()})
+        runner = PerceptionTaskRunner(sim, world)
+        o = world.objects["bottle"]
+        g = G.grasps("bottle", o["size"])[0]
+        c, s_ = np.cos(0.1), np.sin(0.1)
+        tilt = np.array([[1, 0, 0, 0], [0, c, -s_, 0], [0, s_, c, 0.012], [0, 0, 0, 1.0]])  # 6 deg, 12 mm off
+        T_tcp_obj = tilt @ np.linalg.inv(g.T_obj_tcp)
+        in_hand = sim.T_map_tcp() @ T_tcp_obj
+        runner.held = Held("bottle", g, 0.06, T_tcp_obj)
+        runner._let_go("bottle", 0.7512)
+        runner.held = None
+        T = world.objects["bottle"]["T_map_obj"]
+        assert T[2, 3] == pytest.approx(0.7512) and T[2, 2] == pytest.approx(1.0)
+        assert np.allclose(T[:2, 3], in_hand[:2, 3]) and "bottle" in world.moved
+        assert world.objects["bottle"]["centre"][2] == pytest.approx(0.7512 + o["size"][2] / 2)
+        runner.held = Held("bottle", g, 0.06, T_tcp_obj)
+        runner.held = None  # dropped: no support named
+        assert np.allclose(world.objects["bottle"]["T_map_obj"], in_hand)
+
+
 def test_perceived_runner_on_a_copied_world_solves_a_stack_through_the_policy_link():
     """The runner sees only the WorldModel (copied from ground truth here) and the robot's
     observations, through the same RobotLink the policy uses; the env judges."""

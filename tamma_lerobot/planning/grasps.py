@@ -192,10 +192,13 @@ def mug_grasps(size, handle_m: float | None = None) -> list[Grasp]:
     return out + _rim("mug/rim", d / 2, h) + _side_body("mug/side", d, 0.6 * h)
 
 
-def bottle_grasps(size, neck_diameter_m: float | None = None) -> list[Grasp]:
+def bottle_grasps(size, neck_diameter_m: float | None = None, neck_z_m: float | None = None) -> list[Grasp]:
+    """Around the body at 0.4 of the height, and around the neck: half-way up it when ``neck_z_m``
+    (where the neck starts, above the shoulder's cone) is known, else at 0.8 of the height."""
     d, _, h = size
     neck = neck_diameter_m if neck_diameter_m is not None else min(0.03, d)
-    return _side_body("bottle/body", d, 0.4 * h) + _side_body("bottle/neck", neck, 0.8 * h)
+    z_neck = (neck_z_m + h) / 2 if neck_z_m is not None else 0.8 * h
+    return _side_body("bottle/body", d, 0.4 * h) + _side_body("bottle/neck", neck, z_neck)
 
 
 def plate_grasps(size) -> list[Grasp]:

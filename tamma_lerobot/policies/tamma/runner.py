@@ -12,8 +12,10 @@ from the simulator's ground truth. ``PerceptionTaskRunner`` replaces every one o
   room's walls and the base map's other occupied cells as boxes (heights from the scan where it saw
   them, else 1 m), and the perceived objects;
 - a held object is where the grasp put it relative to the hand, centred between the fingers when
-  they close (they push it there); after release it stays where it was let go. Whether something is still held is read from the gripper opening (the fingers did not
-  close fully), not from ground truth;
+  they close (they push it there); after release it stands upright on the support it was put on
+  (the table's or the other object's top, the container's floor), where the hand let go. Whether
+  something is still held is read from the gripper opening (the fingers did not close fully), not
+  from ground truth;
 - liquid: the object of a pour holds liquid until it has been poured; then the target holds it.
 """
 
@@ -152,9 +154,18 @@ class PerceptionTaskRunner(OracleTaskRunner):
     def held(self, value):
         old = self.__dict__.get("_held")
         if old is not None and value is None and old.name in self.world.objects:
-            self.world.set_pose(old.name, self.sim.T_map_tcp() @ old.T_tcp_obj)
+            T = self.sim.T_map_tcp() @ old.T_tcp_obj
+            rest = self.__dict__.pop("_rest_z", None)
+            if rest is not None:  # put down: it stands upright on its support, where the hand let go
+                T = _T(T[0, 3], T[1, 3], rest, math.atan2(T[1, 0], T[0, 0]))
+            self.world.set_pose(old.name, T)
             self.world.moved.add(old.name)
         self._held = value
+
+    def _let_go(self, name: str, support_z: float) -> None:
+        """Let go over a support at ``support_z``: the object comes to rest standing on it (its
+        height in the hand had the perceived pose's error; the support's height is known)."""
+        self._rest_z = float(support_z)
 
     def objects(self) -> dict[str, dict]:
         objs = {n: dict(o) for n, o in self.world.objects.items()}

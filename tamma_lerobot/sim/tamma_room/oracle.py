@@ -474,12 +474,15 @@ class OracleTaskRunner:
         if cat == "basket":
             raise OracleFailure("grasp_plan", o["name"], "the simulated basket has no handle to grasp")
         if cat == "bottle":
-            cands = G.grasps("bottle", size, neck_diameter_m=2 * (spec.params["neck_inner_radius"] + 0.003))
+            # the neck grasp half-way up the neck: at 0.8 of the height (16.8 cm) the pads closed on
+            # the shoulder's cone (47.7 mm instead of the neck's 33) and it squeezed out
+            cands = G.grasps("bottle", size, neck_diameter_m=2 * (spec.params["neck_inner_radius"] + 0.003),
+                             neck_z_m=spec.params.get("neck_z"))
             if purpose == "pour":  # a level grip on the body: tilting it then only rolls the wrist
                 cands = [g for g in cands if g.name.startswith("bottle/body") and g.name.endswith("pitch=0")]
             elif purpose == "deep":
-                # into a basket: by the neck (the hand stays above the rim), level: pitched 30 deg, the
-                # lower pad closes on the shoulder's cone and the bottle squeezes out while driving
+                # into a basket: by the neck (the hand stays above the rim), level: pitched 30 deg, a
+                # pad reaches down onto the shoulder's cone and the bottle squeezes out while driving
                 level = [g for g in cands if g.name.startswith("bottle/neck") and g.name.endswith("pitch=0")]
                 cands = level or cands
             return cands
@@ -771,6 +774,10 @@ class OracleTaskRunner:
                 break
         return sorted(out, key=lambda s: s[0])
 
+    def _let_go(self, name: str, support_z: float) -> None:
+        """The fingers opened on ``name`` over a support at height ``support_z`` (map); here nothing
+        to do: the simulator shows where it comes to rest."""
+
     def _blocks_home(self, T_arm_obj: np.ndarray) -> bool:
         """The held object put down at ``T_arm_obj`` would stand where the hand is in the driving pose
         (``READY_Q``, from the same base pose): the arm could let go but never get home. A tall
@@ -833,6 +840,11 @@ class OracleTaskRunner:
         q = self.sim.arm_q()
         pl.detach(q)
         grasp = self.held.grasp
+        if inside:  # released low or above the rim: it comes to rest on the container's floor
+            support_z = float(self.objects()[inside]["T_map_obj"][2, 3]) + self._interior_floor(inside)
+        else:  # released PLACE_CLEARANCE_M above the table or the other object's top
+            support_z = float(T_map_obj[2, 3]) - PLACE_CLEARANCE_M
+        self._let_go(name, support_z)
         self.held = None
         pl.finger_width_m = min(self.sim.gripper_width(), geometry.GRIPPER_MAX_WIDTH_M)
         T_retreat = pl.fk(q) @ _trans(0.0, 0.0, -grasp.pregrasp_m)

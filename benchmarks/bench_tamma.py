@@ -136,7 +136,8 @@ def failure_cause(row: dict) -> str:
     if judge:  # the env's success test in its parts, at the episode's end
         names = {"goal": "goal not met in the simulator", "let_go": "the robot still touches an object",
                  "still": "something still moving"}
-        failed = [names.get(k, k) for k, ok in judge.items() if not ok]
+        failed = [names.get(k, f"{k}'s goal not met" if k.startswith("step") else k) for k, ok in judge.items()
+                  if not ok and not (k == "goal" and any(s.startswith("step") for s in judge))]
         return "the runner finished: " + (", ".join(failed) if failed else "judged too late")
     return "time limit or not judged a success (the runner finished)"
 

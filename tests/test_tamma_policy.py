@@ -219,6 +219,26 @@ def test_a_put_down_object_is_believed_upright_on_its_support():
         assert np.allclose(world.objects["bottle"]["T_map_obj"], in_hand)
 
 
+def test_the_judge_waits_for_objects_not_for_spilled_liquid():
+    """"Nothing moves" is about the objects: a bead of liquid rolling on the floor is no unfinished
+    task (the liquid counts through the goal, the amount in the target), a moving object is."""
+    from tamma_lerobot.envs.tamma_room import TammaRoomEnv
+
+    env = TammaRoomEnv(task="long", width=64, height=48, scan_views=0, room_views=0, rig="test_still")
+    try:
+        env.reset(seed=0)
+        sim = env.sim
+        judge = env._judge()  # a long task's judge names each step's goal
+        assert judge["still"] and sim.is_stable()
+        assert {k: judge[k] for k in ("goal", "step1", "step2", "step3")} == dict.fromkeys(("goal", "step1", "step2", "step3"), False)
+        sim.data.qvel[sim._liq_dofs[:3]] = (0.3, 0.0, 0.0)  # one bead rolls at 30 cm/s
+        assert not sim.is_stable() and sim.is_stable(liquid=False) and env._judge()["still"]
+        sim.data.qvel[sim._obj_dofs[:6]] = (0.3, 0, 0, 0, 0, 0)  # an object slides
+        assert not env._judge()["still"]
+    finally:
+        env.close()
+
+
 def test_perceived_runner_on_a_copied_world_solves_a_stack_through_the_policy_link():
     """The runner sees only the WorldModel (copied from ground truth here) and the robot's
     observations, through the same RobotLink the policy uses; the env judges."""

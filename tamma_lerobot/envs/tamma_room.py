@@ -258,14 +258,18 @@ class TammaRoomEnv(gym.Env):
     def _judge(self) -> dict[str, bool]:
         """The success test in its parts: the task's goal holds in the simulator (``task_success``)
         and, except for pour, the robot has let go (neither arm nor gripper touches any object) and
-        nothing moves. (The gripper's width is no test of letting go: a cup held by its rim is
-        released at ~2 cm.)"""
+        no object moves. (The gripper's width is no test of letting go: a cup held by its rim is
+        released at ~2 cm. The liquid counts through the goal, the amount in the target: its beads
+        in the pot still moved at 1-2 cm/s 5 s after the sponge went in, and the long task's
+        oracle-pose run was failed on that.) A long task's parts also name each step's goal."""
         from tamma_lerobot.sim.tamma_room.oracle import task_success
 
         parts = {"goal": bool(task_success(self.sim, self.task, self._todo))}
+        if self.task_kind == "long":  # which of its steps' goals holds at the end
+            parts.update({f"step{k}": bool(task_success(self.sim, st)) for k, st in enumerate(self.task["steps"], 1)})
         if self.task_kind != "pour":
             parts["let_go"] = not self.sim.objects_touching_robot()
-            parts["still"] = bool(self.sim.is_stable())
+            parts["still"] = bool(self.sim.is_stable(liquid=False))
         return parts
 
     def _log(self, success: bool) -> None:

@@ -577,12 +577,15 @@ class TammaRoomSim:
                     out.add(name)
         return out
 
-    def is_stable(self, lin_tol: float = STABLE_LIN_MPS, ang_tol: float = STABLE_ANG_RPS) -> bool:
-        """Every object and liquid particle moves slower than ``lin_tol`` m/s and ``ang_tol`` rad/s."""
+    def is_stable(self, lin_tol: float = STABLE_LIN_MPS, ang_tol: float = STABLE_ANG_RPS,
+                  liquid: bool = True) -> bool:
+        """Every object (and, with ``liquid``, every liquid particle) moves slower than ``lin_tol`` m/s
+        and ``ang_tol`` rad/s."""
         v = self.data.qvel[self._obj_dofs].reshape(-1, 6)
-        vl = self.data.qvel[self._liq_dofs].reshape(-1, 3)
-        return bool(max(np.linalg.norm(v[:, :3], axis=1).max(), np.linalg.norm(vl, axis=1).max()) < lin_tol
-                    and np.linalg.norm(v[:, 3:], axis=1).max() < ang_tol)
+        lin = np.linalg.norm(v[:, :3], axis=1).max()
+        if liquid:
+            lin = max(lin, np.linalg.norm(self.data.qvel[self._liq_dofs].reshape(-1, 3), axis=1).max())
+        return bool(lin < lin_tol and np.linalg.norm(v[:, 3:], axis=1).max() < ang_tol)
 
     def close(self) -> None:
         _close_renderers(self._renderers)

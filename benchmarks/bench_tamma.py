@@ -136,8 +136,9 @@ def failure_cause(row: dict) -> str:
     if judge:  # the env's success test in its parts, at the episode's end
         names = {"goal": "goal not met in the simulator", "let_go": "the robot still touches an object",
                  "still": "something still moving"}
-        failed = [names.get(k, f"{k}'s goal not met" if k.startswith("step") else k) for k, ok in judge.items()
-                  if not ok and not (k == "goal" and any(s.startswith("step") for s in judge))]
+        if any(k.startswith("step") for k in judge):  # a long task: its steps name the goal that failed
+            names["goal"] = None
+        failed = [names.get(k, f"{k}'s goal not met") for k, ok in judge.items() if not ok and names.get(k, k)]
         return "the runner finished: " + (", ".join(failed) if failed else "judged too late")
     return "time limit or not judged a success (the runner finished)"
 

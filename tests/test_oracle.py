@@ -169,13 +169,13 @@ def test_a_put_down_where_the_hand_drives_is_refused(sim, planner):
     tcp = planner.fk(READY_Q)[:3, 3]
     under = np.eye(4)
     under[:3, 3] = (tcp[0], tcp[1], tcp[2] - o["size"][2] + 0.10)  # its top in the palm
-    assert runner._blocks_home(under)
+    assert runner._blocks_home(o, under)
     out = under.copy()
     out[0, 3] += 0.30
-    assert not runner._blocks_home(out)
+    assert not runner._blocks_home(o, out)
     low = under.copy()
     low[2, 3] -= 0.15  # its top 5 cm below the fingertips
-    assert not runner._blocks_home(low)
+    assert not runner._blocks_home(o, low)
     assert "_placed" not in planner.objects()  # the probe leaves the planner's scene as it was
     runner.held = None
 

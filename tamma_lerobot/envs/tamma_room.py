@@ -253,7 +253,8 @@ class TammaRoomEnv(gym.Env):
         (the policy may say it is done at any step)."""
         if self._steps % 5 and self.task_kind != "pour" and not final:
             return False
-        return all(self._judge().values())
+        self._last_judge = self._judge()
+        return all(self._last_judge.values())
 
     def _judge(self) -> dict[str, bool]:
         """The success test in its parts: the task's goal holds in the simulator (``task_success``)
@@ -264,9 +265,11 @@ class TammaRoomEnv(gym.Env):
         oracle-pose run was failed on that.) A long task's parts also name each step's goal."""
         from tamma_lerobot.sim.tamma_room.oracle import task_success
 
-        parts = {"goal": bool(task_success(self.sim, self.task, self._todo))}
-        if self.task_kind == "long":  # which of its steps' goals holds at the end
-            parts.update({f"step{k}": bool(task_success(self.sim, st)) for k, st in enumerate(self.task["steps"], 1)})
+        if self.task_kind == "long":  # every step's goal, and which of them holds
+            steps = {f"step{k}": bool(task_success(self.sim, st)) for k, st in enumerate(self.task["steps"], 1)}
+            parts = {"goal": all(steps.values()), **steps}
+        else:
+            parts = {"goal": bool(task_success(self.sim, self.task, self._todo))}
         if self.task_kind != "pour":
             parts["let_go"] = not self.sim.objects_touching_robot()
             parts["still"] = bool(self.sim.is_stable(liquid=False))
@@ -279,8 +282,8 @@ class TammaRoomEnv(gym.Env):
         if self._clock0 is not None:  # process CPU (all threads: policy, planners, simulator) and wall
             rec["cpu_s"] = round(time.process_time() - self._clock0[0], 1)
             rec["wall_s"] = round(time.perf_counter() - self._clock0[1], 1)
-        if not success:  # which part of the success test failed at the end
-            rec["judge"] = self._judge()
+        if not success:  # which part of the success test failed at the end (the last step is always judged)
+            rec["judge"] = self._last_judge
         policy_report = rigs.get(self.rig, "policy_report")
         if policy_report:
             rec["policy"] = policy_report

@@ -748,6 +748,7 @@ class OracleTaskRunner:
         self._mirror(base_pose, detailed=detailed)
         T_am = self._T_arm_map(base_pose)
         q_seed = self.sim.arm_q()
+        held = self.objects()[self.held.name]
         out = []
         for T_map_obj in goals:
             poses = G.place_tcp_poses(T_am @ T_map_obj, self.held.grasp, approach_m=0.08)
@@ -765,7 +766,7 @@ class OracleTaskRunner:
             w0 = pl.finger_width_m
             pl.finger_width_m = self._release_width()  # the fingers open a little there
             try:
-                if pl.in_collision(q_pl) or self._blocks_home(T_am @ T_map_obj):
+                if pl.in_collision(q_pl) or self._blocks_home(held, T_am @ T_map_obj):
                     continue
             finally:
                 pl.finger_width_m = w0
@@ -778,18 +779,17 @@ class OracleTaskRunner:
         """The fingers opened on ``name`` over a support at height ``support_z`` (map); here nothing
         to do: the simulator shows where it comes to rest."""
 
-    def _blocks_home(self, T_arm_obj: np.ndarray) -> bool:
-        """The held object put down at ``T_arm_obj`` would stand where the hand is in the driving pose
-        (``READY_Q``, from the same base pose): the arm could let go but never get home. A tall
-        bottle put down 45 cm in front of the base does that."""
-        pl, h = self.planner, self.held
-        o = self.objects()[h.name]
+    def _blocks_home(self, o: dict, T_arm_obj: np.ndarray) -> bool:
+        """The object ``o`` (an ``objects()`` entry) put down at ``T_arm_obj`` would stand where the
+        hand is in the driving pose (``READY_Q``, from the same base pose): the arm could let go but
+        never get home. A tall bottle put down 45 cm in front of the base does that."""
+        pl = self.planner
         G.add_object(pl, "_placed", o["category"], o["size"], T_arm_obj)
         try:
             pairs = pl.collision_pairs(READY_Q)
         finally:
             pl.remove("_placed")
-        return any("_placed" in p and h.name not in p for p in pairs)
+        return any("_placed" in p and o["name"] not in p for p in pairs)
 
     def place(self, name: str | None = None, on: str | None = None, inside: str | None = None, at=None,
               table: str | None = None) -> dict:

@@ -6,6 +6,7 @@ optimising against the sequential order.
     python benchmarks/bench_tamma.py --tasks long --episodes 3   # the four-subscene long task
     python benchmarks/bench_tamma.py --episodes 2 --tasks stack pick_place --variants ours
     python benchmarks/bench_tamma.py --tasks tidy_up --variants ours_star --resume   # 7 rooms kept: run 3 more
+    python benchmarks/bench_tamma.py --tasks pick_place --rerun 106   # room 106 again, the other 9 lines kept
 
 Each run is ``lerobot-eval --policy.type=tamma --env.type=tamma_room --env.task=<task>`` with an
 ``--env.episode_log`` whose lines carry the policy's stage report. Each task/variant's episode
@@ -25,6 +26,7 @@ import sys
 import time
 from pathlib import Path
 
+from bench_segmentation import parse_seeds  # seed lists such as 106 or 103,106
 from docsection import write_section
 
 REPO = Path(__file__).resolve().parents[1]
@@ -65,16 +67,32 @@ def resumable(rows: list[dict], a) -> list[dict]:
 def run(task: str, variant: str, a, out: Path) -> list[dict]:
     d = out / f"{task}_{variant}"
     log = d / "episodes.jsonl"
+    committed = RESULTS / f"{task}_{variant}.jsonl"
+    if a.rerun:  # the committed episodes stay; the named rooms are run again and their lines replaced
+        if not committed.exists():
+            raise SystemExit(f"--rerun needs the committed episodes of {task}/{variant} ({committed}); run it whole")
+        rows = [json.loads(x) for x in committed.read_text().splitlines() if x.strip()]
+        for seed in parse_seeds(a.rerun):
+            new = _eval(task, variant, a, out / f"{task}_{variant}_seed{seed}", 1, seed)
+            rows = [r for r in rows if r.get("seed") != seed] + new
+        return _keep(task, variant, sorted(rows, key=lambda r: r["seed"]))
     if log.exists() and not a.force:
         rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
         if len(rows) >= a.episodes:
             return _keep(task, variant, rows[: a.episodes])
     done = []
-    if a.resume and (RESULTS / f"{task}_{variant}.jsonl").exists():
-        done = resumable([json.loads(x) for x in (RESULTS / f"{task}_{variant}.jsonl").read_text().splitlines()
-                          if x.strip()], a)[: a.episodes]
+    if a.resume and committed.exists():
+        done = resumable([json.loads(x) for x in committed.read_text().splitlines() if x.strip()], a)[: a.episodes]
         if len(done) == a.episodes:
             return _keep(task, variant, done)
+    return _keep(task, variant, done + _eval(task, variant, a, d, a.episodes - len(done), a.seed + len(done),
+                                             f" (after {len(done)} earlier episodes)" if done else ""))
+
+
+def _eval(task: str, variant: str, a, d: Path, n: int, seed: int, note: str = "") -> list[dict]:
+    """``n`` episodes from ``seed`` through lerobot-eval in the fresh folder ``d``: their episode lines,
+    stamped with the scan resolution and the commit."""
+    log = d / "episodes.jsonl"
     if d.exists():
         import shutil
 
@@ -86,9 +104,9 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
            f"--env.scan_width={a.scan_width}", f"--env.scan_height={a.scan_height}",
            *([] if any(x.startswith("--env.scan_views=") for x in VARIANTS[variant]) else [f"--env.scan_views={a.scan_views}"]),
            "--env.room_views=0", f"--env.noise={str(a.noise).lower()}", f"--env.episode_log={log}",
-           f"--policy.refine_iters={a.refine_iters}", f"--policy.cache_dir={out / 'cache'}",
-           f"--eval.n_episodes={a.episodes - len(done)}", "--eval.batch_size=1", "--eval.use_async_envs=false",
-           "--policy.device=cpu", f"--output_dir={d / 'eval'}", f"--seed={a.seed + len(done)}", *VARIANTS[variant]]
+           f"--policy.refine_iters={a.refine_iters}", f"--policy.cache_dir={d.parent / 'cache'}",
+           f"--eval.n_episodes={n}", "--eval.batch_size=1", "--eval.use_async_envs=false",
+           "--policy.device=cpu", f"--output_dir={d / 'eval'}", f"--seed={seed}", *VARIANTS[variant]]
     t = time.perf_counter()
     with open(d / "eval.log", "w") as f:
         rc = subprocess.call([str(c) for c in cmd], stdout=f, stderr=subprocess.STDOUT, env=env, cwd=d)
@@ -98,9 +116,9 @@ def run(task: str, variant: str, a, out: Path) -> list[dict]:
     rows = [json.loads(x) | stamp for x in log.read_text().splitlines() if x.strip()]
     info = json.loads((d / "eval" / "eval_info.json").read_text())
     pc = info["per_group"]["tamma_room"]["pc_success"]
-    print(f"{task:10s} {variant:10s} {pc:5.1f}% of {len(rows)} in {time.perf_counter() - t:.0f} s"
-          + (f" (after {len(done)} earlier episodes)" if done else ""), flush=True)
-    return _keep(task, variant, done + rows)
+    print(f"{task:10s} {variant:10s} {pc:5.1f}% of {len(rows)} from seed {seed} in {time.perf_counter() - t:.0f} s"
+          + note, flush=True)
+    return rows
 
 
 def scan_resolution(a) -> str:
@@ -268,6 +286,9 @@ def main() -> None:
     ap.add_argument("--resume", action="store_true",
                     help="keep the committed episodes of a task/variant (seeds from --seed on, same scan) and run "
                          "only the missing ones")
+    ap.add_argument("--rerun", default=None, metavar="SEEDS",
+                    help="run only these rooms again (e.g. 106 or 103,106) and replace their lines in the committed "
+                         "episodes of each task/variant; the other rooms' lines stay as they were")
     ap.add_argument("--no-doc", action="store_true")
     ap.add_argument("--table-only", action="store_true", help="tabulate the runs already in --out, run nothing")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_tamma"))

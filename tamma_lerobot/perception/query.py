@@ -229,6 +229,7 @@ class QueryResult:
     score: float
     exact: bool = True
     query: ObjectQuery | None = None
+    tentative: bool = False  # the instance was seen in too few views to be confirmed (see find_object)
 
 
 def _canon_subscene(raw: str, known: list[str] | None) -> str:
@@ -302,9 +303,14 @@ def find_object(
     query: str | ObjectQuery, scene, soft_min: float = 0.08, soft_ratio: float = 3.0
 ) -> QueryResult:
     """The instance ``query`` names (module docstring). ``soft_min``: the least soft score taken when
-    nothing matches exactly; ``soft_ratio``: how much better than the next it must be."""
+    nothing matches exactly; ``soft_ratio``: how much better than the next it must be. When nothing
+    confirmed matches, the scene's ``tentative`` instances (seen in one view only: an object the
+    others' views did not show) are searched the same way; an answer from them says
+    ``tentative=True``, and the error of the confirmed search stands when they hold no answer."""
     insts = _instances(scene)
-    subs = sorted({str(i.subscene) for i in insts if i.subscene} | set(getattr(scene, "subscenes", None) or ()))
+    tentative = list(getattr(scene, "tentative", None) or [])
+    subs = sorted({str(i.subscene) for i in insts + tentative if i.subscene}
+                  | set(getattr(scene, "subscenes", None) or ()))
     q = query if isinstance(query, ObjectQuery) else parse_query(query, subs)
     have = ", ".join(sorted(_label(i) for i in insts)) or "nothing (scan the subscenes first)"
     if not q.categories and q.unknown_words:
@@ -328,6 +334,21 @@ def find_object(
             q,
             [_label(i) for i in insts],
         )
+    try:
+        return _match(q, insts, have, soft_min, soft_ratio)
+    except UnknownObjectError:
+        try:
+            res = _match(q, tentative, have, soft_min, soft_ratio) if tentative else None
+        except QueryError:
+            res = None
+        if res is None:
+            raise  # the confirmed search's answer: what the scene has
+        res.tentative = True
+        return res
+
+
+def _match(q: ObjectQuery, insts: list, have: str, soft_min: float, soft_ratio: float) -> QueryResult:
+    """The one of ``insts`` that ``q`` names: exact, then soft, then a confusable category."""
 
     def exact_ok(i, use_sub=True) -> bool:
         if q.categories and i.category not in q.categories:
@@ -548,7 +569,8 @@ def resolve_instruction(task: dict | str, scene) -> dict:
     """``task`` (a dict from :func:`parse_instruction`, or the instruction text) with its phrases
     resolved: ``object`` / ``target`` / ``into`` become :class:`QueryResult`; a tidy-up gets its
     ``table`` (named, or the subscene of ``table_of``, or the one table that holds small objects and
-    not the receptacle) and ``objects`` (the cubes, sponges and toys on it)."""
+    not the receptacle) and ``objects`` (the cubes, sponges and toys on it, the scene's tentative ones
+    among them: a tidy-up clears what was seen once too)."""
     if isinstance(task, str):
         task = parse_instruction(task)
     out = dict(task)
@@ -557,20 +579,20 @@ def resolve_instruction(task: dict | str, scene) -> dict:
         return out
     insts = _instances(scene)
     if task["kind"] in ("pick_place", "stack", "pour"):
-        out["object"] = find_object(task["object"], insts)
-        out["target"] = find_object(task["target"], insts)
+        out["object"] = find_object(task["object"], scene)
+        out["target"] = find_object(task["target"], scene)
         if out["object"].instance is out["target"].instance:
             raise QueryError(
                 f"{task['object']!r} and {task['target']!r} are the same object "
                 f"({_label(out['object'].instance)}): name two different ones"
             )
         return out
-    into = find_object(task["into"], insts)
+    into = find_object(task["into"], scene)
     out["into"] = into
     small = ("cube", "sponge", "toy")
     table = task.get("table")
     if table is None and task.get("table_of"):
-        table = find_object(task["table_of"], insts).subscene
+        table = find_object(task["table_of"], scene).subscene
     if table is None:
         tables = sorted(
             {
@@ -588,7 +610,8 @@ def resolve_instruction(task: dict | str, scene) -> dict:
             )
         table = tables[0]
     out["table"] = table
-    out["objects"] = [i for i in insts if i.subscene == table and i.category in small]
+    tentative = list(getattr(scene, "tentative", None) or [])
+    out["objects"] = [i for i in insts + tentative if i.subscene == table and i.category in small]
     if not out["objects"]:
         raise UnknownObjectError(
             f"nothing to tidy on {table}: no cube, sponge or toy there", None, [_label(i) for i in insts]

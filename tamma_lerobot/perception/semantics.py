@@ -117,7 +117,11 @@ class ObjectInstance:
 @dataclass
 class SceneSemantics:
     """Fused instances, one instance-id image per input view, the per-view segmentations and the
-    subscenes' aim points ``{name: {"centre": (x, y, z), "n_views": n}}``. ``depth_fills``: the depth
+    subscenes' aim points ``{name: {"centre": (x, y, z), "n_views": n}}`` (``centre`` None when no
+    view of it had depth at its centre pixel). ``tentative``: instances seen in fewer views than
+    fusion asked for, not part of ``instances`` (queries fall back to them only when nothing
+    confirmed matches); their ids follow the instances' and they are labelled in
+    ``instance_images`` too. ``depth_fills``: the depth
     that completion wrote into the views' depth-hole masks before fusion, ``(view index, flat pixel
     indices, metres)`` (:func:`apply_depth_fills` puts it back into views loaded again)."""
 
@@ -126,6 +130,7 @@ class SceneSemantics:
     segmentations: list[ViewSegmentation]
     subscenes: dict[str, dict]
     depth_fills: list = field(default_factory=list)
+    tentative: list[ObjectInstance] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.instances)
@@ -342,6 +347,8 @@ def fuse_views(
     blob_overlap: float = 0.2,
     merge_overlap: float = 0.5,
     min_views: int | None = None,
+    duplicate_dist_m: float = 0.015,
+    duplicate_overlap: float = 0.3,
     shape_category: bool | None = None,
     geometry_weight: float = 0.75,
     max_points_per_mask: int = 4000,
@@ -454,31 +461,31 @@ def fuse_views(
                 break
 
     aim_pts = {k: np.median(np.array(v), 0) for k, v in aims.items()}
-    built = []
-    for tr in tracks:
-        if len(tr.views()) < min_views:
-            continue
+
+    def build(tr):
         inst = _build_instance(tr, views, segmentations, shape_category, geometry_weight, aim_pts)
-        if (
-            inst is not None
-            and inst.extent[1] >= max(min_width_m, min_aspect * inst.extent[0])
-            and inst.extent[0] <= max_length_m
-        ):
-            built.append((inst, tr))
+        ok = (inst is not None and inst.extent[1] >= max(min_width_m, min_aspect * inst.extent[0])
+              and inst.extent[0] <= max_length_m)
+        return inst if ok else None
+
+    built = [(inst, tr) for tr in tracks if len(tr.views()) >= min_views and (inst := build(tr)) is not None]
     built = _join_arcs(built, views, segmentations, shape_category, geometry_weight, aim_pts, assign)
-    built.sort(
-        key=lambda it: (
-            str(it[0].subscene),
-            round(float(it[0].centre[0]), 3),
-            round(float(it[0].centre[1]), 3),
-        )
-    )
+    # seen in too few views: kept apart as tentative, unless most of it lies on a confirmed instance
+    # (a second, shifted copy of an object that one view's noise put beside it)
+    few = [(inst, tr) for tr in tracks if len(tr.views()) < min_views and (inst := build(tr)) is not None
+           and not any(big.overlap(tr.centres(), duplicate_dist_m) >= duplicate_overlap for _, big in built)]
+
+    def by_place(it):
+        return str(it[0].subscene), round(float(it[0].centre[0]), 3), round(float(it[0].centre[1]), 3)
+
+    built.sort(key=by_place)
+    few.sort(key=by_place)
     ids: dict[int, int] = {}
-    instances = []
-    for new_id, (inst, tr) in enumerate(built):
+    instances, tentative = [], []
+    for new_id, (inst, tr) in enumerate(built + few):
         inst.id = new_id
         ids[id(tr)] = new_id
-        instances.append(inst)
+        (instances if new_id < len(built) else tentative).append(inst)
     images = []
     for vi, (view, seg) in enumerate(zip(views, segmentations, strict=True)):
         img = np.full((int(view.intrinsics.height), int(view.intrinsics.width)), -1, np.int32)
@@ -492,7 +499,13 @@ def fuse_views(
                 img[np.asarray(m.mask, bool)] = ids[id(a)]
         images.append(img)
     subs = {k: {"centre": tuple(float(x) for x in v), "n_views": len(aims[k])} for k, v in aim_pts.items()}
-    return SceneSemantics(instances, images, list(segmentations) if keep_segmentations else [], subs)
+    # a subscene whose views all aimed at no depth (a glass bottle, a gap between shelf boards) is
+    # still one the scan covered
+    for view in views:
+        if view.subscene and str(view.subscene) not in subs:
+            subs[str(view.subscene)] = {"centre": None, "n_views": 0}
+    return SceneSemantics(instances, images, list(segmentations) if keep_segmentations else [], subs,
+                          tentative=tentative)
 
 
 # a round body whose footprint is narrower than this fraction of its fitted diameter was seen from

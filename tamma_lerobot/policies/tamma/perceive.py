@@ -32,7 +32,7 @@ from tamma_lerobot.sim.tamma_room.oracle import SMALL_CATEGORIES as SMALL
 from .runner import WorldModel, _T, template_spec
 
 logger = logging.getLogger(__name__)
-SEMANTICS_VERSION = 7  # bump when segmentation or fusion changes: cached semantics are rebuilt
+SEMANTICS_VERSION = 8  # bump when segmentation or fusion changes: cached semantics are rebuilt
 
 
 def trust_fine_pose(coarse_centre, fine_centre, score: float, max_shift_m: float = 0.03,
@@ -93,7 +93,7 @@ class Perception:
             sem_path.write_bytes(pickle.dumps(self.semantics))
             self.report["semantics_cached"] = False
         self.report["depth_hole_fills"] = len(getattr(self.semantics, "depth_fills", []))
-        self.names = {i.id: _obj_name(i) for i in self.semantics.instances}
+        self.names = {i.id: _obj_name(i) for i in [*self.semantics.instances, *getattr(self.semantics, "tentative", [])]}
         self.memory = SceneMemory.build_or_load(self.views, cache, labels=self.semantics.instance_images,
                                                 instance_names=self.names)
         self.report["memory_cached"] = bool(self.memory.from_cache)
@@ -138,6 +138,13 @@ class Perception:
             raise TaskAborted(str(err)) from err
         objs = {self.names[i.id]: self._object(i) for i in self.semantics.instances
                 if i.subscene in self.tables and i.category in TEMPLATE_CATEGORIES}
+        # an object seen in one scan view only enters the world when the task needs it (named, or
+        # on the table to tidy up): a stray one-view blob elsewhere stays out, as an unseen object would
+        wanted = {id(x.instance) for st in r.get("steps", [r]) for k in ("object", "target", "into")
+                  if (x := st.get(k)) is not None} | {id(i) for st in r.get("steps", [r]) for i in st.get("objects", [])}
+        for i in getattr(self.semantics, "tentative", []):
+            if id(i) in wanted and i.subscene in self.tables and i.category in TEMPLATE_CATEGORIES:
+                objs[self.names[i.id]] = self._object(i) | {"tentative": True}
 
         def named(r) -> dict:
             t = {"kind": r["kind"]}
@@ -205,7 +212,7 @@ class Perception:
         completer = self._completer()
         if completer is None:
             return
-        insts = {i.id: i for i in self.semantics.instances}
+        insts = {i.id: i for i in [*self.semantics.instances, *getattr(self.semantics, "tentative", [])]}
         index = {id(v): i for i, v in enumerate(self.views)}  # the semantics' per-view images follow self.views
         for k, v in enumerate(self.memory.views):
             if v.subscene != subscene:

@@ -294,3 +294,68 @@ def test_a_mug_taken_for_a_cup_is_still_found_by_its_colour():
     twins[1].scores = insts[0].scores
     with pytest.raises((AmbiguousQueryError, UnknownObjectError)):
         find_object("the green mug", twins)
+
+
+def test_an_object_seen_in_one_view_is_tentative_and_answers_only_when_nothing_confirmed_does(room):
+    """Remove the red cube's masks from every scan view but one (as when other objects hide it):
+    fusion keeps it out of the instances but as a tentative instance at its true centre, labelled
+    in that view's instance image; 'the red cube' then finds it, marked tentative; every other
+    instance is fused as before."""
+    import dataclasses
+
+    scene, views, segs, gt = room["scene"], room["views"], room["segs"], room["gt"]
+    m, _ = _match(scene, gt)
+    k = next(k for k in m if gt[k]["name"] == "red_cube")
+    cube = m[k]
+    hits = []  # (view, mask index, pixels on the cube's instance)
+    for vi, (img, seg) in enumerate(zip(scene.instance_images, segs, strict=True)):
+        for j, mk in enumerate(seg.masks):
+            on = int((img[np.asarray(mk.mask, bool)] == cube.id).sum())
+            if on > 0.5 * np.asarray(mk.mask, bool).sum():
+                hits.append((vi, j, on))
+    assert len({v for v, _, _ in hits}) >= 2
+    keep_view = max(hits, key=lambda h: h[2])[0]
+    drop = {(v, j) for v, j, _ in hits if v != keep_view}
+    cut = [dataclasses.replace(s, masks=[mk for j, mk in enumerate(s.masks) if (vi, j) not in drop])
+           for vi, s in enumerate(segs)]
+    one = fuse_views(views, cut)
+    near = lambda insts: [i for i in insts if np.linalg.norm(i.centre - gt[k]["centre"]) < 0.03]  # noqa: E731
+    assert not near(one.instances)
+    (t,) = near(one.tentative)
+    assert t.n_views == 1 and t.category == "cube" and t.colour == "red"
+    assert t.id >= len(one.instances) and (one.instance_images[keep_view] == t.id).sum() > 20
+    assert len(one.instances) == len(scene.instances) - 1
+    r = find_object("the red cube", one)
+    assert r.tentative and r.instance is t and r.subscene == gt[k]["table"]
+    assert not find_object("the red cube", scene).tentative  # seen in several views: a confirmed answer
+
+
+def test_tentative_instances_are_the_fallback_never_a_rival():
+    from tamma_lerobot.perception.semantics import SceneSemantics
+
+    confirmed = [_inst(0, "cube", "red", "table_0", 0.0), _inst(1, "basket", "brown", "table_1", 1.0)]
+    tentative = [_inst(5, "cube", "yellow", "table_0", 0.2), _inst(6, "bottle", "green", "shelf", 2.0),
+                 _inst(7, "cup", "blue", "table_1", 1.2), _inst(8, "cup", "blue", "table_0", 0.3),
+                 _inst(9, "cube", "red", "table_0", 0.05)]
+    for t in tentative:
+        t.n_views = 1
+    subs = {"table_0": {"centre": (0, 0, 0.75), "n_views": 4}, "table_1": {"centre": (1, 0, 0.75), "n_views": 4},
+            "shelf": {"centre": None, "n_views": 0}}  # no shelf view had depth at its centre pixel
+    scene = SceneSemantics(confirmed, [], [], subs, tentative=tentative)
+    r = find_object("the yellow cube", scene)
+    assert r.tentative and r.instance.id == 5 and r.subscene == "table_0"
+    # a confirmed answer wins: the one-view red cube beside it is not a second candidate
+    r = find_object("the red cube", scene)
+    assert r.instance.id == 0 and not r.tentative
+    # a subscene the scan covered exists even when nothing confirmed stands on it
+    assert find_object("the green bottle on the shelf", scene).instance.id == 6
+    with pytest.raises(UnknownObjectError, match="nothing in the scene is a purple cube") as e:
+        find_object("the purple cube", scene)
+    assert "yellow" not in str(e.value)  # the message lists what was confirmed
+    # two tentative blue cups: no guess, and the answer is the confirmed search's, not "ambiguous"
+    with pytest.raises(UnknownObjectError, match="nothing in the scene is a blue cup"):
+        find_object("the blue cup", scene)
+    assert find_object("the blue cup on table_1", scene).instance.id == 7
+    t = resolve_instruction("Tidy up table_0 with the brown basket", scene)
+    assert {i.id for i in t["objects"]} == {0, 5, 9}
+    assert resolve_instruction("Move the green bottle on the shelf to the brown basket", scene)["object"].tentative

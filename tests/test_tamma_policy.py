@@ -339,6 +339,17 @@ def test_perception_stage_resolves_instructions_and_records_a_rerun_view(tmp_pat
         assert np.linalg.norm(np.asarray(o["centre"]) - gt[name]["centre"]) < 0.02
     with pytest.raises(TaskAborted, match="purple"):
         p.coarse_world({"kind": "stack", "object": "purple cube", "target": "yellow cube"}, base_map)
+    # as if the scan had seen the red cube in one view only: a tentative instance, in the world
+    # when the task names it, out of it otherwise
+    red = next(i for i in p.semantics.instances if p.names[i.id] == task["object"])
+    p.semantics.instances.remove(red)
+    p.semantics.tentative.append(red)
+    w2, t2 = p.coarse_world({"kind": "stack", "object": "red cube", "target": "yellow cube"}, base_map)
+    assert t2["object"] == task["object"] and w2.objects[t2["object"]]["tentative"]
+    w3, _ = p.coarse_world({"kind": "stack", "object": "yellow cube", "target": "white plate"}, base_map)
+    assert task["object"] not in w3.objects and len(w3.objects) == len(world.objects) - 1
+    p.semantics.tentative.remove(red)
+    p.semantics.instances.append(red)
     out = record_perception_rrd(tmp_path / "ep.rrd", p, world, task, {"instruction": "stack"})
     ents = summarize_rrd(out)
     assert {"/memory/gaussians", "/memory/instances", "/task/query"} <= set(ents), sorted(ents)

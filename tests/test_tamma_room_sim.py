@@ -414,10 +414,37 @@ def test_liquid_pours_out_of_a_tilted_bottle(sims):
                 d.qvel[dv:dv + 6] = 0.0
                 sim._substep()
         mujoco.mj_forward(m, d)
-        assert sim.liquid_in("bottle") <= 200.0
-        assert sim.liquid_in("red_cup") >= 50.0  # 180 ml of 300 here
+        # it empties: 8 mm beads arched over the shoulder and kept 100-150 ml in (neck 27 mm)
+        assert sim.liquid_in("bottle") <= 30.0
+        assert sim.liquid_in("red_cup") >= 50.0
     finally:
         m.body_mass[b], m.body_inertia[b], m.body_gravcomp[b] = saved
+
+
+def test_liquid_thrown_at_a_container_wall_stays_inside(sims):
+    """A bead sliding at 1.5 m/s across the pot's floor into its 4 mm wall bounces back in: at
+    MuJoCo's default contact time constant (20 ms) it sank ~2 cm into the wall and came out on the
+    other side (poured beads ended on the floor metres away)."""
+    import mujoco
+
+    sim = sims["four_subscenes"]
+    sim.reset(0)
+    m, d = sim.model, sim.data
+    pot = next(o for o in sim.ground_truth_objects() if o["name"] == "pot")
+    T = np.asarray(pot["T_map_obj"])
+    qa = sim._liq_q[0]
+    dofs = sim._liq_dofs[:3]
+    for speed in (1.5, 3.0):
+        for k, ang in enumerate(np.linspace(0, 2 * math.pi, 6, endpoint=False)):
+            u = np.array([math.cos(ang), math.sin(ang), 0.0])
+            start = T[:3, :3] @ (-0.05 * u + [0, 0, 0.015]) + T[:3, 3]
+            d.qpos[qa:qa + 3] = start
+            d.qvel[dofs] = T[:3, :3] @ (speed * u)
+            mujoco.mj_forward(m, d)
+            for _ in range(int(0.3 / m.opt.timestep)):
+                mujoco.mj_step(m, d)
+            local = np.linalg.inv(T) @ np.r_[d.qpos[qa:qa + 3], 1.0]  # a bead's slides are its map position
+            assert math.hypot(local[0], local[1]) < 0.096, (speed, k, local[:3])
         sim.reset(0)
 
 

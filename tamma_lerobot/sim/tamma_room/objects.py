@@ -13,7 +13,10 @@ of an object gets the same density, chosen so the geoms add up to ``mass_kg``.
 Liquid: ``LIQUID_PARTICLES`` spheres of ``LIQUID_ML_PER_PARTICLE`` ml each (the mass of that much
 water, 10 g), radius ``LIQUID_RADIUS_M``; they start inside the bottle. They are smaller than 10 ml of
 water would be (a 10 ml sphere has r = 13 mm and would not pass a bottle neck), hence denser than water:
-what counts is the mass and the number reaching a container.
+what counts is the mass and the number reaching a container. At 6 mm the neck's 27 mm bore is 2.25
+bead diameters: at 8 mm (1.7 diameters) the beads arched over the shoulder and half of them stayed
+in a bottle tilted to 140 deg (measured: 150 of 300 ml out, 15 beads jammed at 12.7-16.8 cm up the
+bottle; at 6 mm, 0 ml left).
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ COLOURS = {
 
 LIQUID_PARTICLES = 30
 LIQUID_ML_PER_PARTICLE = 10.0
-LIQUID_RADIUS_M = 0.008
+LIQUID_RADIUS_M = 0.006
 LIQUID_MASS_KG = 0.010  # 10 ml of water
 LIQUID_RGBA = (0.30, 0.60, 0.95, 1.0)
 LIQUID_DAMPING = 0.002  # N s/m per particle: a little viscosity, so a settled pile comes to rest

@@ -923,7 +923,9 @@ class OracleTaskRunner:
         T_arm_cup = T_am @ objs[cup]["T_map_obj"]
         held_size = tuple(self.spec(self.held.name).size)  # the body: clearance over the rim
         cup_size = objs[cup]["size"]
-        if self.spec(cup).category == "mug":
+        if self.spec(cup).category in ("mug", "pot"):
+            # the lip goes over the rim of the round body, not over its handles' bounding box: over the
+            # pot's (3.5 cm outside its rim) the first beads fell beside it
             cup_size = (cup_size[1], cup_size[1], cup_size[2])
         q_seed = self.sim.arm_q()
         out = []

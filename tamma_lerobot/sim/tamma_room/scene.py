@@ -42,6 +42,9 @@ LAYOUTS = ("three_tables", "four_subscenes")
 ROOM_HALF_M = 3.0
 WALL_THICKNESS_M, WALL_HEIGHT_M = 0.10, 2.0
 TIMESTEP_S = 0.002
+# the liquid's contacts (time constant, damping ratio): 2 physics steps, the stiffest MuJoCo keeps
+# stable, so a bead stops within ~4 mm (a container wall is 3-6 mm thick) instead of ~2 cm
+LIQUID_SOLREF = (2 * TIMESTEP_S, 1.0)
 PARK_Z_M = -20.0  # where absent obstacles wait, under the floor
 
 # contact groups: contype = own bit, conaffinity = the groups it touches (MuJoCo ORs both ways)
@@ -836,8 +839,11 @@ def scene_xml(layout: str, width: int = 640, height: int = 480) -> str:
     <default class="static"><geom {ca[G_STATIC]} friction="0.8 0.01 0.001"/></default>
     <default class="object"><geom {ca[G_OBJECT]} friction="{_f(O.OBJECT_FRICTION)}" condim="4"/></default>
     <default class="liquid">
-      <!-- priority: the liquid's frictionless condim=1 wins over a container's condim and friction -->
-      <geom {ca[G_OBJECT]} condim="1" priority="2" mass="{O.LIQUID_MASS_KG}" rgba="{_f(O.LIQUID_RGBA)}"/>
+      <!-- priority: the liquid's frictionless condim=1 wins over a container's condim and friction, and
+           its stiff solref too: at MuJoCo's default 20 ms time constant a bead at 1 m/s sank ~2 cm into
+           a 4 mm container wall and came out on the other side (LIQUID_SOLREF) -->
+      <geom {ca[G_OBJECT]} condim="1" priority="2" solref="{_f(LIQUID_SOLREF)}" mass="{O.LIQUID_MASS_KG}"
+            rgba="{_f(O.LIQUID_RGBA)}"/>
       <joint damping="{O.LIQUID_DAMPING}"/>
     </default>
     <default class="base"><geom {ca[G_BASE]} rgba="0.22 0.22 0.24 1"/></default>

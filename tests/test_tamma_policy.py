@@ -155,8 +155,14 @@ def test_the_last_step_is_judged_whatever_its_number_and_a_failure_logs_why(tmp_
         for _ in range(2):  # steps 1 and 2: not judged
             assert env.step(hold)[2] is False
         rig.publish("test_final_judge", "policy_done", True)
+        # the runner is still executing when the env ends at success: the log asks it for its times now
+        rig.publish("test_final_judge", "policy_report", {"stage": None, "timings_s": {"query": 0.1}})
+        rig.publish("test_final_judge", "policy_report_now",
+                    lambda: {"stage": None, "timings_s": {"query": 0.1, "execution": 12.5}})
         _, _, term, trunc, info = env.step(hold)  # step 3: the policy is done, so it is judged
         assert term and not trunc and info["is_success"]
+        assert json.loads(log.read_text().splitlines()[-1])["policy"]["timings_s"]["execution"] == 12.5
+        rig.publish("test_final_judge", "policy_report_now", None)
         env.reset(seed=2)
         env._judge = lambda: {"goal": True, "let_go": True, "still": False}
         rig.publish("test_final_judge", "policy_done", True)
@@ -354,3 +360,32 @@ def test_perception_stage_resolves_instructions_and_records_a_rerun_view(tmp_pat
     ents = summarize_rrd(out)
     assert {"/memory/gaussians", "/memory/instances", "/task/query"} <= set(ents), sorted(ents)
     assert sum(e.startswith("/tables/") for e in ents) == 3 and sum(e.startswith("/scan/") for e in ents) == len(views)
+
+
+def test_the_timer_counts_a_stage_that_is_still_running():
+    """The env ends an episode at success while the runner's execution stage still runs: the
+    report's times then include that stage up to now (the successful rows had no execution time)."""
+    import threading
+    import time as _time
+
+    from tamma_lerobot.policies.tamma.pipeline import Timer
+
+    timer = Timer()
+    with timer.stage("query"):
+        pass
+    started, release = threading.Event(), threading.Event()
+
+    def execute():
+        with timer.stage("execution"):
+            started.set()
+            release.wait(5)
+
+    th = threading.Thread(target=execute)
+    th.start()
+    started.wait(5)
+    _time.sleep(0.05)
+    now = timer.current()
+    assert "execution" not in timer.timings and now["execution"] >= 0.05 and "query" in now
+    release.set()
+    th.join()
+    assert timer.timings["execution"] >= now["execution"] and "execution" not in timer._open

@@ -285,6 +285,12 @@ class TammaRoomEnv(gym.Env):
         if not success:  # which part of the success test failed at the end (the last step is always judged)
             rec["judge"] = self._last_judge
         policy_report = rigs.get(self.rig, "policy_report")
+        now = rigs.get(self.rig, "policy_report_now")
+        if callable(now):
+            try:  # ended at success while the runner still runs: its report with the times up to now
+                policy_report = now()
+            except RuntimeError:  # a dict the runner changed while it was read: the last published one
+                pass
         if policy_report:
             rec["policy"] = policy_report
         with open(self.episode_log, "a") as f:

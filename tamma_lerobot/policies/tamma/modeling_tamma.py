@@ -50,6 +50,7 @@ class TammaPolicy(PreTrainedPolicy):
         self.report = None
         rigs.publish(self.config.rig, "policy_done", False)
         rigs.publish(self.config.rig, "policy_report", None)
+        rigs.publish(self.config.rig, "policy_report_now", None)
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict | None]:
         raise NotImplementedError("tamma has nothing to train with lerobot-train: it optimises its scene memory at run "

@@ -42,14 +42,25 @@ class Timer:
         self.t0 = time.perf_counter()
         self.timings: dict[str, float] = {}
         self.marks: dict[str, float] = {}
+        self._open: dict[str, float] = {}  # stages running now: their start
 
     @contextmanager
     def stage(self, name: str):
         t = time.perf_counter()
+        self._open[name] = t
         try:
             yield
         finally:
+            self._open.pop(name, None)
             self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t
+
+    def current(self) -> dict[str, float]:
+        """Each stage's time so far, a running one's (another thread's ``stage``) up to now."""
+        now = time.perf_counter()
+        out = dict(self.timings)
+        for name, t in list(self._open.items()):
+            out[name] = out.get(name, 0.0) + now - t
+        return out
 
     def mark(self, name: str) -> None:
         self.marks.setdefault(name, time.perf_counter() - self.t0)
@@ -60,17 +71,27 @@ def make_episode_job(cfg, instruction: str, publish):
         report = {"instruction": instruction, "world": cfg.world, "success": False, "stage": None, "message": ""}
         timer = Timer()
         runner = None
+        held = {}  # the task runner, once there is one
+
+        def now(runner_=None) -> dict:
+            """The report as it stands, with every stage's time so far."""
+            if runner_ is not None:
+                held["runner"] = runner_
+            rep = {k: v for k, v in report.items() if k != "snapshot"}
+            rep["timings_s"] = {k: round(v, 3) for k, v in timer.current().items()}
+            rep["marks_s"] = {k: round(v, 3) for k, v in dict(timer.marks).items()}
+            rep["wall_s"] = round(time.perf_counter() - timer.t0, 3)
+            rep["sim_s"] = round(robot.time_s, 2)
+            if held.get("runner") is not None:
+                rep["timings_s"]["planning"] = round(held["runner"].stats.plan_wall_s, 3)
+            return rep
 
         def snapshot(runner_=None):
-            report["timings_s"] = {k: round(v, 3) for k, v in timer.timings.items()}
-            report["marks_s"] = {k: round(v, 3) for k, v in timer.marks.items()}
-            report["wall_s"] = round(time.perf_counter() - timer.t0, 3)
-            report["sim_s"] = round(robot.time_s, 2)
-            if runner_ is not None:
-                report["timings_s"]["planning"] = round(runner_.stats.plan_wall_s, 3)
-            publish({k: v for k, v in report.items() if k != "snapshot"})
+            publish(now(runner_))
 
         report["snapshot"] = snapshot  # the episode publishes what it has before execution starts
+        # and whoever ends the episode early (the env, at success) can ask for the times up to then
+        rigs.publish(cfg.rig, "policy_report_now", now)
         try:
             out, runner = _episode(cfg, instruction, robot, timer, report)
             report.update({k: v for k, v in out.items() if k in ("success", "stage", "message", "liquid_ml", "steps")})

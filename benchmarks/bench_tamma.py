@@ -217,10 +217,11 @@ def table(results: dict, a, old: dict | None = None) -> str:
                      f"{PAPER[t][0]}/10 / "
                      f"{PAPER[t][1]}/10 | {BASELINES['HomeRobot'][i]}/10 | {BASELINES['F3RM'][i]}/10 |")
     lines += ["", "Stage wall times (median s per episode, variant `ours`; query/navigation/refinement overlap when "
-              "moving while optimising):", "", "| task | memory (scan -> memory, cached) | query | refinement | "
-              "navigation | wait for refinement | planning | first base motion | execution start | sim s | "
+              "moving while optimising; imagination runs after them, planning is part of execution):", "",
+              "| task | memory (scan -> memory, cached) | query | refinement | navigation | wait for refinement | "
+              "imagination | planning | execution | first base motion | execution start | sim s | "
               "episode CPU s, median (max) (instruction to end, incl. simulator) | episode wall s |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in TASKS:
         rows = [r for r in results.get((t, "ours"), []) if r.get("policy")]
         if not rows:
@@ -231,7 +232,8 @@ def table(results: dict, a, old: dict | None = None) -> str:
         m = lambda k: _median([r["policy"].get("marks_s", {}).get(k) for r in rows])  # noqa: E731
         f = lambda x: "-" if x is None else f"{x:.1f}"  # noqa: E731
         lines.append(f"| {t} | {f(g('memory'))} | {f(g('query'))} | {f(g('refinement'))} | {f(g('navigation'))} | "
-                     f"{f(g('wait_refinement'))} | {f(g('planning'))} | {f(m('first_base_motion'))} | "
+                     f"{f(g('wait_refinement'))} | {f(g('imagination'))} | {f(g('planning'))} | {f(g('execution'))} | "
+                     f"{f(m('first_base_motion'))} | "
                      f"{f(m('execution_start'))} | {f(_median([r.get('completion_time_s') for r in rows]))} | "
                      f"{f(_median([r.get('cpu_s') for r in rows]))} ({f(_max([r.get('cpu_s') for r in rows]))}) | "
                      f"{f(_median([r.get('wall_s') for r in rows]))} |")

@@ -359,3 +359,33 @@ def test_tentative_instances_are_the_fallback_never_a_rival():
     t = resolve_instruction("Tidy up table_0 with the brown basket", scene)
     assert {i.id for i in t["objects"]} == {0, 5, 9}
     assert resolve_instruction("Move the green bottle on the shelf to the brown basket", scene)["object"].tentative
+
+
+def test_a_one_view_copy_of_a_confirmed_object_is_not_kept_but_an_object_in_a_basket_is():
+    """Depth noise in one view makes a shifted second copy of an object (seeds 103 and 108: a bottle
+    2 mm and a cup 2.4 cm from the confirmed one): fusion must not keep it as a tentative object (a
+    tidy-up would try to pick it up). A real object seen once stands beside the others, or in a
+    container of another colour."""
+    from tamma_lerobot.perception.semantics import _copy_of, _Track
+
+    def track(centre, half=0.02, n=200):
+        t = _Track(0.005)
+        pts = np.asarray(centre, float) + np.random.default_rng(0).uniform(-half, half, (n, 3))
+        t.add(0, 0, pts, np.zeros((n, 3)))
+        return t
+
+    cube, cube_t = _inst(0, "cube", "red", "table_0", 0.0), track([0.0, 0.0, 0.75])
+    cube.extent = np.array([0.05, 0.05, 0.05])
+    basket, basket_t = _inst(1, "basket", "brown", "table_0", 1.0), track([1.0, 0.0, 0.75], 0.1)
+    basket.extent, basket.yaw = np.array([0.30, 0.22, 0.12]), 0.3
+    near = _inst(2, "cube", "red", "table_0", 0.035)  # 3.5 cm from the cube: over its footprint + 1.5 cm
+    apart = _inst(3, "cube", "yellow", "table_0", 0.07)  # beside it (the one the toy car hid)
+    inside = _inst(4, "cube", "yellow", "table_0", 1.08)
+    brown = _inst(5, "cube", "brown", "table_0", 1.08)  # the basket's colour: a piece of its wall
+    far_t = lambda x: track([x, 0.0, 0.75], 0.01)  # noqa: E731
+    assert _copy_of(near, far_t(0.035), cube, cube_t, 0.015, 0.3)
+    assert not _copy_of(apart, far_t(0.07), cube, cube_t, 0.015, 0.3)
+    assert not _copy_of(inside, far_t(1.08), basket, basket_t, 0.015, 0.3)
+    assert _copy_of(brown, far_t(1.08), basket, basket_t, 0.015, 0.3)
+    # most of its points on the confirmed object's: a copy wherever its centre came out
+    assert _copy_of(apart, track([0.0, 0.0, 0.75], 0.015), cube, cube_t, 0.015, 0.3)

@@ -10,6 +10,8 @@ instances (``semantics.SceneSemantics`` or a list of ``ObjectInstance``) and ret
 - exact matches first: the instance's category, colour (and kind, subscene) equal the query's;
 - none exact: a soft match on the instance's scores (P(category) x P(colour)), taken only when one
   candidate is clearly best (a sponge named yellow whose top is green: its colour scores hold both);
+- nothing confirmed: the same search over the scene's *tentative* instances (seen in one scan view
+  only), an answer from them marked ``tentative``; they never compete with a confirmed instance;
 - nothing: :class:`UnknownObjectError`, listing what the scene has; several: :class:`AmbiguousQueryError`
   listing the candidates with their subscenes and asking for a colour or a location.
 

@@ -3,8 +3,9 @@
 ``fuse_views(views, segmentations)`` lifts every mask of every view to map-frame points with that
 view's depth and pose, associates the masks across views by 3-D overlap (the fraction of a mask's
 points within ``match_dist_m`` of an instance's points, one-to-one per view by the Hungarian
-method), merges instances that overlap after the pass, drops those seen in fewer than ``min_views``
-views, and returns a :class:`SceneSemantics`. Views are taken nearest first (close table views
+method), merges instances that overlap after the pass, keeps those seen in fewer than ``min_views``
+views apart as *tentative* (dropped when most of their points lie on a confirmed instance: a
+shifted second copy), and returns a :class:`SceneSemantics`. Views are taken nearest first (close table views
 shape the instances before far overviews add to them). Two instances that one mask covers and that
 no view saw as separate masks are pieces of one object (early views saw it in part) and are joined;
 a mask that covers two instances some view did separate (two touching objects merged by one view)
@@ -14,6 +15,8 @@ Returns:
 
 - ``instances``: :class:`ObjectInstance` (id, category, colour, centre in the map, points (M, 3),
   extent, subscene, n_views, scores ...), ids 0..N-1 ordered by subscene then position;
+- ``tentative``: the same for the objects seen in one view only (the others' views hid them), ids
+  N.. after the instances'; queries turn to them only when nothing confirmed matches;
 - ``instance_images``: for every input view an (H, W) int32 image of global instance ids (-1: none),
   so the Gaussian scene memory can carry an instance id per Gaussian.
 
@@ -470,10 +473,12 @@ def fuse_views(
 
     built = [(inst, tr) for tr in tracks if len(tr.views()) >= min_views and (inst := build(tr)) is not None]
     built = _join_arcs(built, views, segmentations, shape_category, geometry_weight, aim_pts, assign)
-    # seen in too few views: kept apart as tentative, unless most of it lies on a confirmed instance
-    # (a second, shifted copy of an object that one view's noise put beside it)
+    # seen in too few views: kept apart as tentative, unless it is a second copy of a confirmed
+    # instance that one view's depth noise shifted: most of its points on it, or its centre within
+    # its footprint (no two objects stand inside each other; in a basket, bowl or on a plate only
+    # something of another colour)
     few = [(inst, tr) for tr in tracks if len(tr.views()) < min_views and (inst := build(tr)) is not None
-           and not any(big.overlap(tr.centres(), duplicate_dist_m) >= duplicate_overlap for _, big in built)]
+           and not any(_copy_of(inst, tr, conf, big, duplicate_dist_m, duplicate_overlap) for conf, big in built)]
 
     def by_place(it):
         return str(it[0].subscene), round(float(it[0].centre[0]), 3), round(float(it[0].centre[1]), 3)
@@ -506,6 +511,26 @@ def fuse_views(
             subs[str(view.subscene)] = {"centre": None, "n_views": 0}
     return SceneSemantics(instances, images, list(segmentations) if keep_segmentations else [], subs,
                           tentative=tentative)
+
+
+def _copy_of(inst: ObjectInstance, tr: _Track, conf: ObjectInstance, big: _Track, dist_m: float,
+             overlap: float) -> bool:
+    """Whether the one-view ``inst`` (track ``tr``) is a shifted copy of the confirmed ``conf``
+    (track ``big``): ``overlap`` of its points within ``dist_m`` of it, or its centre over its
+    footprint, unless ``conf`` holds things (basket, bowl, plate, pot) and ``inst`` is another colour."""
+    if big.overlap(tr.centres(), dist_m) >= overlap:
+        return True
+    holds = conf.category in ("basket", "bowl", "plate", "pot") and conf.colour != inst.colour
+    return not holds and _within_footprint(inst.centre, conf, dist_m)
+
+
+def _within_footprint(p, inst: ObjectInstance, margin_m: float) -> bool:
+    """Whether the map point ``p`` lies over ``inst``'s footprint rectangle (its extent turned by
+    its yaw) grown by ``margin_m``."""
+    c, s = math.cos(inst.yaw), math.sin(inst.yaw)
+    d = np.asarray(p, float)[:2] - np.asarray(inst.centre, float)[:2]
+    u, v = c * d[0] + s * d[1], -s * d[0] + c * d[1]
+    return abs(u) <= inst.extent[0] / 2 + margin_m and abs(v) <= inst.extent[1] / 2 + margin_m
 
 
 # a round body whose footprint is narrower than this fraction of its fitted diameter was seen from

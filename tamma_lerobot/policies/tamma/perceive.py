@@ -32,7 +32,7 @@ from tamma_lerobot.sim.tamma_room.oracle import SMALL_CATEGORIES as SMALL
 from .runner import WorldModel, _T, template_spec
 
 logger = logging.getLogger(__name__)
-SEMANTICS_VERSION = 8  # bump when segmentation or fusion changes: cached semantics are rebuilt
+SEMANTICS_VERSION = 9  # bump when segmentation or fusion changes: cached semantics are rebuilt
 
 
 def trust_fine_pose(coarse_centre, fine_centre, score: float, max_shift_m: float = 0.03,

@@ -180,46 +180,6 @@ def test_a_put_down_where_the_hand_drives_is_refused(sim, planner):
     runner.held = None
 
 
-def test_an_upright_move_takes_the_joint_line_when_the_tcp_line_fails(sim, planner):
-    """Carrying a full bottle to the pour's start, the TCP line can pass a wrist singularity (pour
-    room 104: no IK a third of the way) and RRT paths tilt the bottle: a straight joint-space line
-    that keeps it upright and free is taken; one that would tip it is refused with the reason."""
-    from tamma_lerobot.planning import grasps as G
-    from tamma_lerobot.planning.arm import PlanningFailed
-    from tamma_lerobot.sim.tamma_room.oracle import READY_Q, Held
-
-    sim.reset(0)
-    runner = OracleTaskRunner(sim, planner=planner)
-    o = _gt(sim)["bottle"]
-    g = next(c for c in G.grasps("bottle", o["size"]) if c.name.startswith("bottle/body") and c.name.endswith("pitch=0"))
-    runner.held = Held("bottle", g, 0.06, np.linalg.inv(g.T_obj_tcp))
-    runner._mirror()
-    T_obj = np.eye(4)
-    T_obj[:3, 3] = (0.45, 0.0, 0.35)  # upright in front of the arm (arm frame)
-    q0 = planner.ik(T_obj @ g.T_obj_tcp, q_seed=READY_Q)
-    up_goal = q0.copy()
-    up_goal[0] += 0.4  # turn about the base: the bottle stays as upright as it is
-    tip_goal = q0.copy()
-    tip_goal[5] += 1.2  # bend the wrist: the bottle tips over
-
-    def no_line(*a, **k):
-        raise PlanningFailed("no IK at 29% of the line")
-
-    cart, rrt = planner.plan_cartesian, planner.plan
-    planner.plan_cartesian, planner.plan = no_line, no_line
-    try:
-        upright0 = runner._tilt_ok([q0], math.radians(25))
-        traj = runner._plan_to(q0, q_goal=up_goal, upright=True, stage="pour")
-        _, qs, _, _ = traj.sample_uniform(0.05)
-        assert np.allclose(qs[-1], up_goal, atol=1e-4) and upright0
-        assert runner._tilt_ok(qs, math.radians(25))
-        with pytest.raises(OracleFailure, match="joint line: tilts the held container"):
-            runner._plan_to(q0, q_goal=tip_goal, upright=True, stage="pour")
-    finally:
-        planner.plan_cartesian, planner.plan = cart, rrt
-        runner.held = None
-
-
 def test_a_bottle_for_the_basket_is_held_level_by_its_neck(sim):
     """Into a deep container the bottle is held by its neck (the hand stays above the rim), level:
     the 30-deg pitched neck grip closes its lower pad on the shoulder's cone and the bottle squeezed

@@ -395,9 +395,9 @@ class OracleTaskRunner:
                  what=None, stage="plan"):
         """A trajectory from ``q0`` to the TCP pose ``T_goal`` or the joints ``q_goal``. With a pose goal
         or ``upright``, straight Cartesian lines first (``upright``: also via a point above the goal,
-        turning about the vertical), which keep a held container's orientation; with ``upright`` then
-        a straight joint-space line; else RRT-Connect. With ``upright``, paths that tilt the held
-        container more than 25 deg (liquid inside) are rejected."""
+        turning about the vertical), which keep a held container's orientation; else RRT-Connect. With
+        ``upright``, RRT paths that tilt the held container more than 25 deg (liquid inside) are
+        rejected."""
         pl = self.planner
         errors = []
         if T_goal is not None or upright:
@@ -428,14 +428,6 @@ class OracleTaskRunner:
                 q_goal = self._timed(pl.ik, T_goal, q_seed=q0)
             except UnreachablePose as err:
                 raise OracleFailure(stage, what, f"{'; '.join(errors)}; IK: {err}") from err
-        if upright:
-            # a straight line in joint space, when it keeps the container upright and free: the TCP
-            # line can pass a wrist singularity (pour room 104: no IK a third of the way from the
-            # carry pose to the pour's start) where the joints need not
-            seg = np.linspace(q0, q_goal, max(2, int(np.abs(q_goal - np.asarray(q0)).max() / 0.02) + 1))
-            if self._tilt_ok(seg, math.radians(25)) and not any(self._timed(pl.in_collision, q) for q in seg[1:]):
-                return self._timed(pl.time_parameterize, seg, max_tcp_speed_mps=speed)
-            errors.append("joint line: tilts the held container or touches something")
         for attempt in range(6 if upright else 2):
             try:
                 path = self._timed(pl.plan, q0, q_goal, timeout_s=self.plan_timeout_s, seed=attempt)

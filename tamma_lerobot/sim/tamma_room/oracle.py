@@ -401,28 +401,11 @@ class OracleTaskRunner:
         pl = self.planner
         errors = []
         if T_goal is not None or upright:
-            T_end = np.asarray(T_goal, float) if T_goal is not None else pl.fk(q_goal)
-            routes = [[T_end]]
-            if upright:
-                T_via = T_end.copy()
-                T_via[2, 3] = max(T_end[2, 3], pl.fk(q0)[2, 3]) + 0.05
-                routes.append([T_via, T_end])
-            for route in routes:
-                try:
-                    W = [np.asarray(q0, float)]
-                    for T in route:
-                        W.extend(self._timed(pl.plan_cartesian, W[-1], T, step_m=0.01, rot_step_rad=0.04,
-                                             max_jump_rad=0.15).waypoints[1:])
-                    if q_goal is not None and np.abs(W[-1] - q_goal).max() > 1e-3:
-                        # the line ended in another arm configuration: join the goal's, if near and free
-                        seg = np.linspace(W[-1], q_goal, max(2, int(np.abs(q_goal - W[-1]).max() / 0.02) + 1))
-                        if np.abs(q_goal - W[-1]).max() > 0.3 or any(pl.in_collision(q) for q in seg[1:]) or (
-                                upright and not self._tilt_ok(seg, math.radians(25))):
-                            raise PlanningFailed("the line ends in another arm configuration than the goal's")
-                        W.append(np.asarray(q_goal, float))
-                    return self._timed(pl.time_parameterize, np.array(W), max_tcp_speed_mps=speed)
-                except PlanningFailed as err:
-                    errors.append(f"cartesian ({len(route)} lines): {err}")
+            try:
+                W = self._lines_to(q0, T_goal, q_goal, upright, errors)
+                return self._timed(pl.time_parameterize, W, max_tcp_speed_mps=speed)
+            except PlanningFailed:
+                pass
         if q_goal is None:
             try:
                 q_goal = self._timed(pl.ik, T_goal, q_seed=q0)
@@ -439,6 +422,36 @@ class OracleTaskRunner:
                 continue
             return self._timed(pl.time_parameterize, path, max_tcp_speed_mps=speed)
         raise OracleFailure(stage, what, "; ".join(errors))
+
+    def _lines_to(self, q0, T_goal=None, q_goal=None, upright: bool = False, errors: list | None = None) -> np.ndarray:
+        """Joint waypoints from ``q0`` to ``T_goal`` / ``q_goal`` by straight Cartesian lines (``upright``:
+        also via a point above the goal); raises ``PlanningFailed`` when none works (each route's
+        reason appended to ``errors``)."""
+        pl = self.planner
+        errors = [] if errors is None else errors
+        T_end = np.asarray(T_goal, float) if T_goal is not None else pl.fk(q_goal)
+        routes = [[T_end]]
+        if upright:
+            T_via = T_end.copy()
+            T_via[2, 3] = max(T_end[2, 3], pl.fk(q0)[2, 3]) + 0.05
+            routes.append([T_via, T_end])
+        for route in routes:
+            try:
+                W = [np.asarray(q0, float)]
+                for T in route:
+                    W.extend(self._timed(pl.plan_cartesian, W[-1], T, step_m=0.01, rot_step_rad=0.04,
+                                         max_jump_rad=0.15).waypoints[1:])
+                if q_goal is not None and np.abs(W[-1] - q_goal).max() > 1e-3:
+                    # the line ended in another arm configuration: join the goal's, if near and free
+                    seg = np.linspace(W[-1], q_goal, max(2, int(np.abs(q_goal - W[-1]).max() / 0.02) + 1))
+                    if np.abs(q_goal - W[-1]).max() > 0.3 or any(pl.in_collision(q) for q in seg[1:]) or (
+                            upright and not self._tilt_ok(seg, math.radians(25))):
+                        raise PlanningFailed("the line ends in another arm configuration than the goal's")
+                    W.append(np.asarray(q_goal, float))
+                return np.array(W)
+            except PlanningFailed as err:
+                errors.append(f"cartesian ({len(route)} lines): {err}")
+        raise PlanningFailed("; ".join(errors[-len(routes):]))
 
     def _cartesian(self, q0, T_goal, speed: float = 0.1, what=None, stage="plan", escape: bool = False):
         """A straight TCP line; ``escape``: moving away from where the arm is (lift, retreat after
@@ -928,7 +941,7 @@ class OracleTaskRunner:
             # pot's (3.5 cm outside its rim) the first beads fell beside it
             cup_size = (cup_size[1], cup_size[1], cup_size[2])
         q_seed = self.sim.arm_q()
-        out = []
+        out, later = [], []  # later: no straight upright way from the arm's pose to the pour's start
         p_cup = T_arm_cup[:3, 3]
         face = math.atan2(-p_cup[1], -p_cup[0]) - _yaw(T_arm_cup)  # the cup side facing the arm (cup frame)
         tilts_low = np.linspace(90.0, tilt_deg, max(2, round((tilt_deg - 90.0) / 9.0)) + 1)
@@ -954,11 +967,15 @@ class OracleTaskRunner:
                     if not (self._clear_of(W_down, 0.01) and self._clear_of(W_pour, 0.01)):
                         continue
                     cost = float(np.linalg.norm(q0 - q_seed))
-                    out.append((cost, np.concatenate([W_up, W_down[1:]]), W_pour))
+                    try:  # the full bottle must get there upright: RRT's paths mostly tilt it (pour room 104)
+                        self._lines_to(q_seed, q_goal=q0, upright=True)
+                        out.append((cost, np.concatenate([W_up, W_down[1:]]), W_pour))
+                    except PlanningFailed:
+                        later.append((cost, np.concatenate([W_up, W_down[1:]]), W_pour))
                     break
                 if len(out) >= max_results:
                     return out
-        return sorted(out, key=lambda s: s[0])
+        return (sorted(out, key=lambda s: s[0]) + sorted(later, key=lambda s: s[0]))[:max(max_results, len(out))]
 
     @staticmethod
     def _pour_pose_at(T_arm_cup, cup_size, held_size, T_o_tcp, side, clearance, tilt_deg) -> np.ndarray:

@@ -180,6 +180,47 @@ def test_a_put_down_where_the_hand_drives_is_refused(sim, planner):
     runner.held = None
 
 
+def test_a_pour_the_full_bottle_reaches_upright_comes_first(sim, planner):
+    """The pour's start must be reachable from the carry pose with the full bottle upright: a start
+    that no straight upright line reaches (pour rooms 104 and 108: RRT's paths there all tilted the
+    bottle) goes after those that one does. Feasibility stubbed: the candidates differ by their
+    start only, in the order they are generated."""
+    from tamma_lerobot.planning import grasps as G
+    from tamma_lerobot.planning.arm import PlanningFailed
+    from tamma_lerobot.sim.tamma_room.oracle import Held
+
+    sim.reset(0)
+    runner = OracleTaskRunner(sim, planner=planner)
+    o = _gt(sim)["bottle"]
+    g = next(c for c in G.grasps("bottle", o["size"]) if c.name.startswith("bottle/body") and c.name.endswith("pitch=0"))
+    runner.held = Held("bottle", g, 0.06, np.linalg.inv(g.T_obj_tcp))
+    made = []
+
+    def ik(T, q_seed=None):
+        made.append(np.full(7, 0.01 * (len(made) + 1)))  # candidate k starts at 0.01 k (rad)
+        return made[-1]
+
+    def lines_to(q0, T_goal=None, q_goal=None, upright=False, errors=None):
+        if np.allclose(q_goal, made[0]):
+            raise PlanningFailed("no IK at 29% of the line")
+        return np.array([q0, q_goal])
+
+    ik0 = planner.ik
+    planner.ik = ik
+    runner._chain = lambda q0, poses, step_m=0.005: np.array([q0, q0])
+    runner._clear_of = lambda W, margin_m: True
+    runner._lines_to = lines_to
+    try:
+        two = runner._pour_plans("green_mug", None, max_results=2)
+        assert [p[1][0][0] for p in two] == pytest.approx([0.02, 0.03])  # the first start is skipped
+        made.clear()
+        every = runner._pour_plans("green_mug", None, max_results=64)
+        assert len(every) == len(made) > 2 and every[-1][1][0][0] == pytest.approx(0.01)  # it comes last
+    finally:
+        planner.ik = ik0
+        runner.held = None
+
+
 def test_a_bottle_for_the_basket_is_held_level_by_its_neck(sim):
     """Into a deep container the bottle is held by its neck (the hand stays above the rim), level:
     the 30-deg pitched neck grip closes its lower pad on the shoulder's cone and the bottle squeezed

@@ -231,13 +231,19 @@ def table(results: dict, a, old: dict | None = None) -> str:
         g = lambda k: _median([r["policy"].get("timings_s", {}).get(k) for r in rows])  # noqa: E731
         m = lambda k: _median([r["policy"].get("marks_s", {}).get(k) for r in rows])  # noqa: E731
         f = lambda x: "-" if x is None else f"{x:.1f}"  # noqa: E731
+        # rows logged before the env asked the runner for its times at success lack them
+        late = "n/r" if any(r["success"] and "execution" not in r["policy"].get("timings_s", {}) for r in rows) else None
         lines.append(f"| {t} | {f(g('memory'))} | {f(g('query'))} | {f(g('refinement'))} | {f(g('navigation'))} | "
-                     f"{f(g('wait_refinement'))} | {f(g('imagination'))} | {f(g('planning'))} | {f(g('execution'))} | "
+                     f"{f(g('wait_refinement'))} | {f(g('imagination'))} | {late or f(g('planning'))} | "
+                     f"{late or f(g('execution'))} | "
                      f"{f(m('first_base_motion'))} | "
                      f"{f(m('execution_start'))} | {f(_median([r.get('completion_time_s') for r in rows]))} | "
                      f"{f(_median([r.get('cpu_s') for r in rows]))} ({f(_max([r.get('cpu_s') for r in rows]))}) | "
                      f"{f(_median([r.get('wall_s') for r in rows]))} |")
-    lines += ["", "Why episodes failed (count per task and variant; from each episode's policy report):", "",
+    lines += ["", "n/r: not recorded. Rows logged before 0a484ae carry the report published when execution "
+              "started (the env ends an episode at success while the runner still executes), so a successful "
+              "row there has no planning or execution time.", "",
+              "Why episodes failed (count per task and variant; from each episode's policy report):", "",
               "| task | variant | failures |", "|---|---|---|"]
     for (t, v), rows in sorted(results.items(), key=lambda kv: (TASKS.index(kv[0][0]), kv[0][1])):
         causes: dict[str, int] = {}

@@ -478,7 +478,8 @@ def fuse_views(
     # its footprint (no two objects stand inside each other; in a basket, bowl or on a plate only
     # something of another colour)
     few = [(inst, tr) for tr in tracks if len(tr.views()) < min_views and (inst := build(tr)) is not None
-           and not any(_copy_of(inst, tr, conf, big, duplicate_dist_m, duplicate_overlap) for conf, big in built)]
+           and not any(_copy_of(inst, tr, conf, big, duplicate_dist_m, duplicate_overlap)
+                       for conf, big in built)]
 
     def by_place(it):
         return str(it[0].subscene), round(float(it[0].centre[0]), 3), round(float(it[0].centre[1]), 3)

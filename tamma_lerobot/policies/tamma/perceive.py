@@ -93,7 +93,8 @@ class Perception:
             sem_path.write_bytes(pickle.dumps(self.semantics))
             self.report["semantics_cached"] = False
         self.report["depth_hole_fills"] = len(getattr(self.semantics, "depth_fills", []))
-        self.names = {i.id: _obj_name(i) for i in [*self.semantics.instances, *getattr(self.semantics, "tentative", [])]}
+        seen = [*self.semantics.instances, *getattr(self.semantics, "tentative", [])]
+        self.names = {i.id: _obj_name(i) for i in seen}
         self.memory = SceneMemory.build_or_load(self.views, cache, labels=self.semantics.instance_images,
                                                 instance_names=self.names)
         self.report["memory_cached"] = bool(self.memory.from_cache)
@@ -140,8 +141,9 @@ class Perception:
                 if i.subscene in self.tables and i.category in TEMPLATE_CATEGORIES}
         # an object seen in one scan view only enters the world when the task needs it (named, or
         # on the table to tidy up): a stray one-view blob elsewhere stays out, as an unseen object would
-        wanted = {id(x.instance) for st in r.get("steps", [r]) for k in ("object", "target", "into")
-                  if (x := st.get(k)) is not None} | {id(i) for st in r.get("steps", [r]) for i in st.get("objects", [])}
+        steps = r.get("steps", [r])
+        wanted = {id(x.instance) for st in steps for k in ("object", "target", "into") if (x := st.get(k)) is not None}
+        wanted |= {id(i) for st in steps for i in st.get("objects", [])}
         for i in getattr(self.semantics, "tentative", []):
             if id(i) in wanted and i.subscene in self.tables and i.category in TEMPLATE_CATEGORIES:
                 objs[self.names[i.id]] = self._object(i) | {"tentative": True}

@@ -423,7 +423,8 @@ class OracleTaskRunner:
             return self._timed(pl.time_parameterize, path, max_tcp_speed_mps=speed)
         raise OracleFailure(stage, what, "; ".join(errors))
 
-    def _lines_to(self, q0, T_goal=None, q_goal=None, upright: bool = False, errors: list | None = None) -> np.ndarray:
+    def _lines_to(self, q0, T_goal=None, q_goal=None, upright: bool = False,
+                  errors: list | None = None) -> np.ndarray:
         """Joint waypoints from ``q0`` to ``T_goal`` / ``q_goal`` by straight Cartesian lines (``upright``:
         also via a point above the goal); raises ``PlanningFailed`` when none works (each route's
         reason appended to ``errors``)."""

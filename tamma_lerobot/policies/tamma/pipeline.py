@@ -71,19 +71,19 @@ def make_episode_job(cfg, instruction: str, publish):
         report = {"instruction": instruction, "world": cfg.world, "success": False, "stage": None, "message": ""}
         timer = Timer()
         runner = None
-        held = {}  # the task runner, once there is one
+        live = {}  # the task runner, once there is one (its planning time goes into the report)
 
         def now(runner_=None) -> dict:
             """The report as it stands, with every stage's time so far."""
             if runner_ is not None:
-                held["runner"] = runner_
+                live["runner"] = runner_
             rep = {k: v for k, v in report.items() if k != "snapshot"}
             rep["timings_s"] = {k: round(v, 3) for k, v in timer.current().items()}
             rep["marks_s"] = {k: round(v, 3) for k, v in dict(timer.marks).items()}
             rep["wall_s"] = round(time.perf_counter() - timer.t0, 3)
             rep["sim_s"] = round(robot.time_s, 2)
-            if held.get("runner") is not None:
-                rep["timings_s"]["planning"] = round(held["runner"].stats.plan_wall_s, 3)
+            if live.get("runner") is not None:
+                rep["timings_s"]["planning"] = round(live["runner"].stats.plan_wall_s, 3)
             return rep
 
         def snapshot(runner_=None):

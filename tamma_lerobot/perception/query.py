@@ -292,6 +292,11 @@ def _instances(scene) -> list:
     return list(getattr(scene, "instances", scene))
 
 
+def _tentative(scene) -> list:
+    """The scene's one-view instances (none for a plain list of instances)."""
+    return list(getattr(scene, "tentative", None) or [])
+
+
 def _label(inst) -> str:
     return inst.label() if hasattr(inst, "label") else str(inst)
 
@@ -310,7 +315,7 @@ def find_object(
     others' views did not show) are searched the same way; an answer from them says
     ``tentative=True``, and the error of the confirmed search stands when they hold no answer."""
     insts = _instances(scene)
-    tentative = list(getattr(scene, "tentative", None) or [])
+    tentative = _tentative(scene)
     subs = sorted({str(i.subscene) for i in insts + tentative if i.subscene}
                   | set(getattr(scene, "subscenes", None) or ()))
     q = query if isinstance(query, ObjectQuery) else parse_query(query, subs)
@@ -612,8 +617,7 @@ def resolve_instruction(task: dict | str, scene) -> dict:
             )
         table = tables[0]
     out["table"] = table
-    tentative = list(getattr(scene, "tentative", None) or [])
-    out["objects"] = [i for i in insts + tentative if i.subscene == table and i.category in small]
+    out["objects"] = [i for i in insts + _tentative(scene) if i.subscene == table and i.category in small]
     if not out["objects"]:
         raise UnknownObjectError(
             f"nothing to tidy on {table}: no cube, sponge or toy there", None, [_label(i) for i in insts]

@@ -153,6 +153,8 @@ def run_subscene(k: int, seed: int, table_name: str, tasks, args) -> list[dict]:
         dest_err = im.pose_deviation(world.objects[b]["T_map_obj"], gt[b]["T_map_obj"])
         try:
             ip = im.imagine_placement(mem, world, task, iters=args.iters, n_views=3, train_scale=args.train_scale)
+            ipw = im.imagine_placement(mem, world, task, iters=args.iters, n_views=3, train_scale=args.train_scale,
+                                       window=im.WINDOW_MARGIN)
         except im.ImaginationError as err:
             print(f"  subscene {k} {a}->{b}: imagination failed: {err}")
             continue
@@ -161,6 +163,9 @@ def run_subscene(k: int, seed: int, table_name: str, tasks, args) -> list[dict]:
         rc = im.render_and_compare(mem, world, task, targets, iters=args.iters, init="rule",
                                    train_scale=args.train_scale)
         d_ip = im.pose_deviation(ip["T_rest"], T_ideal, gt[a]["category"])
+        d_ipw = im.pose_deviation(ipw["T_rest"], T_ideal, gt[a]["category"])
+        px_full = sum(v.intrinsics.width * v.intrinsics.height for v in refs)
+        px_win = sum((b[2] - b[0]) * (b[3] - b[1]) for bs in ipw["finetune_windows"].values() for b in bs)
         d_rc = im.pose_deviation(rc["T_map_obj"], T_ideal, gt[a]["category"])
         d_init = im.pose_deviation(rc["T_init"], T_ideal, gt[a]["category"])
         d_opt = im.pose_deviation(rc["T_opt"], T_ideal, gt[a]["category"])
@@ -177,11 +182,14 @@ def run_subscene(k: int, seed: int, table_name: str, tasks, args) -> list[dict]:
                "rc_yaw_deg": math.degrees(d_rc["yaw_rad"]), "rc_hz": rc["its_per_s"], "rc_s": rc["total_s"],
                "rc_opt_cm": 100 * d_opt["translation_m"], "obj_err_cm": 100 * src_err["translation_m"],
                "geo_ip_cm": 100 * g_ip["translation_m"], "geo_rc_cm": 100 * g_rc["translation_m"],
+               "ipw_dev_cm": 100 * d_ipw["translation_m"], "ipw_yaw_deg": math.degrees(d_ipw["yaw_rad"]),
+               "ipw_hz": ipw["its_per_s"], "ipw_s": ipw["timings"]["total"], "ipw_px_frac": px_win / px_full,
                "mem_s": t_mem, "n_gauss": mem.n_gaussians}
         rows.append(row)
         print(f"  subscene {k} (seed {seed} {table_name}) {row['task']}: perceived err obj {row['obj_err_cm']:.2f} / "
               f"dest {row['dest_err_cm']:.2f} cm | inpaint {row['ip_dev_cm']:.2f} cm @ {row['ip_hz']:.2f} Hz "
-              f"({row['ip_s']:.0f} s) | r&c {row['rc_init_cm']:.2f} -> {row['rc_opt_cm']:.2f} -> "
+              f"({row['ip_s']:.0f} s), window {row['ipw_dev_cm']:.2f} cm @ {row['ipw_hz']:.2f} Hz ({row['ipw_s']:.0f} s, "
+              f"{100 * row['ipw_px_frac']:.0f} % of the pixels) | r&c {row['rc_init_cm']:.2f} -> {row['rc_opt_cm']:.2f} -> "
               f"{row['rc_dev_cm']:.2f} cm @ {row['rc_hz']:.2f} Hz ({row['rc_s']:.0f} s) | geometry "
               f"{row['geo_ip_cm']:.2f} / {row['geo_rc_cm']:.2f} cm", flush=True)
     sim.close()
@@ -221,23 +229,29 @@ def report(rows: list[dict], args, wall: float) -> str:
          "Deviation: cm from the ideal placement (the placement rule on the destination's TRUE pose and size); "
          "rate: optimisation steps per second (Hz). Render-and-compare is given the simulator's true \"after\" "
          "images as targets (its best case) and starts from the same rule pose of the perceived world that "
-         "the inpainting inserts the object at.", "",
+         "the inpainting inserts the object at. *Inpainting*: the fine-tune on whole reference views (the "
+         "paper); *edit window*: on the window around the edited pixels of each view (the origin's hole and "
+         f"the object where it now shows, grown by {im.WINDOW_MARGIN:g} x the width: "
+         "`imagine_placement(..., window=WINDOW_MARGIN)`, the `tamma` policy's default).", "",
          "| View (subscene) | R&C deviation (cm) | R&C speed (Hz) | Inpainting deviation (cm) | Inpainting speed (Hz) "
-         "| paper R&C cm / Hz | paper inpainting cm / Hz |", "|---|---|---|---|---|---|---|"]
+         "| edit window: deviation (cm) / speed (Hz) | paper R&C cm / Hz | paper inpainting cm / Hz |",
+         "|---|---|---|---|---|---|---|---|"]
     for k in sorted({r["subscene"] for r in rows}):
         rs = [r for r in rows if r["subscene"] == k]
         m = lambda key: float(np.mean([r[key] for r in rs]))  # noqa: E731
         p = PAPER.get(k, ("-",) * 4)
         L.append(f"| View {k} (seed {rs[0]['seed']} {rs[0]['table']}, {len(rs)} task{'s' if len(rs) > 1 else ''}) | "
                  f"{m('rc_dev_cm'):.2f} | {m('rc_hz'):.2f} | {m('ip_dev_cm'):.2f} | {m('ip_hz'):.2f} | "
-                 f"{p[0]} / {p[1]} | {p[2]} / {p[3]} |")
+                 f"{m('ipw_dev_cm'):.2f} / {m('ipw_hz'):.2f} | {p[0]} / {p[1]} | {p[2]} / {p[3]} |")
     if rows:
         mr = lambda key: float(np.mean([r[key] for r in rows]))  # noqa: E731
         L += ["", f"Mean over {len(rows)} task(s): inpainting / R&C deviation = {mr('ip_dev_cm'):.2f} / "
               f"{mr('rc_dev_cm'):.2f} cm (ratio {mr('ip_dev_cm') / max(mr('rc_dev_cm'), 1e-9):.2f}; paper 0.52); "
               f"speed ratio inpainting / R&C = {mr('ip_hz') / max(mr('rc_hz'), 1e-9):.2f} (paper 1.65). End-to-end "
               f"per task: inpainting {mr('ip_s'):.0f} s (copy, move, inpaint, fine-tune, estimate), R&C "
-              f"{mr('rc_s'):.0f} s.", "",
+              f"{mr('rc_s'):.0f} s. Edit window vs whole views: {mr('ipw_hz') / max(mr('ip_hz'), 1e-9):.2f}x "
+              f"the fine-tune rate ({100 * mr('ipw_px_frac'):.0f} % of the pixels), deviation {mr('ipw_dev_cm'):.2f} "
+              f"vs {mr('ip_dev_cm'):.2f} cm, end-to-end {mr('ipw_s'):.0f} vs {mr('ip_s'):.0f} s.", "",
               "| Subscene | Task | perceived pose error: object / destination (cm) | inpainting (cm, yaw deg) "
               "| R&C start -> optimised frame -> read out (cm; yaw deg) | edited geometry: inpainting / R&C (cm) |",
               "|---|---|---|---|---|---|"]

@@ -172,6 +172,14 @@ def test_plan_around_box_and_dense_trajectory_check(wall_problem):
     assert speed.max() > 0.5 * geometry.ARM_MAX_CART_MPS  # the cap is what limits this move
 
 
+def test_plan_keeps_the_clearance_it_is_asked_for(wall_problem):
+    planner, qa, qb = wall_problem
+    near = min(planner.min_distance(q) for q in planner.plan(qa, qb, timeout_s=20.0).interpolate(0.02))
+    path = planner.plan(qa, qb, timeout_s=20.0, padding_m=0.05)
+    far = min(planner.min_distance(q) for q in path.interpolate(0.02))
+    assert path.info["padding_m"] == 0.05 and far > 0.045 > near, (near, far)
+
+
 def test_cartesian_line_and_blended_trajectory(planner):
     q0 = planner.ik(pose(0.45, 0.1, 0.1))
     T0 = planner.fk(q0)

@@ -153,6 +153,69 @@ def test_imagined_placement_recovers_the_rule_pose_and_fills_the_origin(scene):
     assert max(dcol) < 0.1, dcol
 
 
+def test_edit_window_grows_the_mask_box_keeps_a_minimum_and_stays_inside():
+    m = np.zeros((120, 160), bool)
+    assert im.edit_window(m, 8) is None
+    m[50:60, 70:90] = True
+    assert im.edit_window(m, 8) == (62, 42, 98, 68)
+    assert im.edit_window(m, 0, min_px=24) == (68, 43, 92, 67)  # 20 x 10 px grown to 24 x 24 about its centre
+    m[:] = False
+    m[0:3, 155:160] = True  # in the corner: the window slides inside the image rather than shrinking
+    assert im.edit_window(m, 2, min_px=24) == (136, 0, 160, 24)
+
+
+def test_a_cropped_view_renders_as_its_window_of_the_full_render(scene):
+    mem = scene["mem"]
+    v = im.reference_views(mem, "table_0", 3)[0]
+    box = (37, 21, 113, 94)
+    c = v.crop(box)
+    np.testing.assert_array_equal(c.rgb, v.rgb[21:94, 37:113])
+    np.testing.assert_array_equal(c.depth, v.depth[21:94, 37:113])
+    assert (c.intrinsics.width, c.intrinsics.height) == (76, 73) and c.meta["window"] == box
+    full, part = mem.render(v.T_map_cam, v.intrinsics), mem.render(c.T_map_cam, c.intrinsics)
+    for k in ("rgb", "depth", "alpha"):  # equal but for splats cut off at different tile borders (< 0.1 %)
+        np.testing.assert_allclose(part[k], full[k][21:94, 37:113], atol=2e-3, err_msg=k)
+        assert np.abs(part[k] - full[k][21:94, 37:113]).mean() < 1e-5, k
+    from tamma_lerobot.perception.views import ScanError
+
+    with pytest.raises(ScanError, match="outside"):
+        v.crop((100, 0, 200, 10))
+
+
+def test_windowed_fine_tune_moves_only_what_its_windows_see_and_finds_the_same_placement(scene):
+    mem, world = scene["mem"], scene["world"]
+    task = {"kind": "pick_place", "object": "white_mug", "target": "plate"}
+    ideal = placement_rule("pick_place", world.objects["white_mug"], world.objects["plate"])
+    kw = {"n_views": 3, "train_scale": 0.5, "keep_memory": True, "window": im.WINDOW_MARGIN}
+    still = im.imagine_placement(mem, world, task, iters=0, **kw)["memory"]  # edited, not fine-tuned
+    res = im.imagine_placement(mem, world, task, iters=8, **kw)
+    assert im.pose_deviation(res["T_rest"], ideal, "mug")["translation_m"] < 0.01
+    refs = im.reference_views(mem, "table_0", 3)
+    boxes = res["finetune_windows"]["table_0"]
+    assert res["finetune_iters"] == 8 and len(boxes) == 3
+    assert sum((b[2] - b[0]) * (b[3] - b[1]) for b in boxes) < 0.5 * 3 * 160 * 120, boxes
+    # the subscene's Gaussians (same order: no densification) whose splats (3 sigma)
+    # reach no window keep every parameter; those inside the windows were tuned
+    sidx = still.model.subscene_names.index("table_0")
+    a, b = still.model.subset(still.model.subscene == sidx), res["memory"].model.subset(
+        res["memory"].model.subscene == sidx)
+    assert len(a) == len(b)
+    P = a.means.detach().numpy()
+    rad = a.log_scales.detach().exp().amax(1).numpy()
+    seen = np.zeros(len(P), bool)
+    for v, (x0, y0, x1, y1) in zip(refs, boxes, strict=True):
+        T = np.linalg.inv(v.T_map_cam)
+        pc = P @ T[:3, :3].T + T[:3, 3]
+        i = v.intrinsics
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u, w = i.fx * pc[:, 0] / pc[:, 2] + i.cx, i.fy * pc[:, 1] / pc[:, 2] + i.cy
+            r = 3.0 * rad * i.fx / np.maximum(pc[:, 2], 1e-3) + 2.0  # the splat's 3-sigma reach, px
+        seen |= (pc[:, 2] > 0) & (u > x0 - r) & (u < x1 + r) & (w > y0 - r) & (w < y1 + r)
+    moved = (a.means - b.means).abs().amax(1).detach().numpy() + (a.colors - b.colors).abs().amax(1).detach().numpy()
+    assert (~seen).sum() > 500 and (moved[~seen] == 0).all() and (moved[seen] > 0).mean() > 0.5, (
+        seen.sum(), len(P), (moved[~seen] > 0).sum(), (moved[seen] > 0).mean())
+
+
 def _after_images(sim, name, T, refs):
     from tamma_lerobot.perception.views import RGBDView
 

@@ -221,6 +221,41 @@ def test_a_pour_the_full_bottle_reaches_upright_comes_first(sim, planner):
         runner.held = None
 
 
+def test_an_object_that_may_have_slid_in_the_hand_gets_more_clearance_first(sim, planner):
+    """After a pour the bottle may have slid along the fingers (9 mm in long room 100, whose
+    put-down then hit the pot's handle): the first RRT try keeps the planner's padding plus the
+    held object's slack, the next ones the padding alone."""
+    from tamma_lerobot.planning import grasps as G
+    from tamma_lerobot.planning.arm import PlanningFailed
+    from tamma_lerobot.sim.tamma_room.oracle import POUR_SLIP_M, Held
+
+    sim.reset(0)
+    runner = OracleTaskRunner(sim, planner=planner)
+    o = _gt(sim)["bottle"]
+    g = next(c for c in G.grasps("bottle", o["size"]) if c.name.startswith("bottle/body"))
+    asked = []
+
+    def plan(q0, q1, timeout_s=None, seed=None, padding_m=None):
+        asked.append(padding_m)
+        raise PlanningFailed("stub")
+
+    plan0 = planner.plan
+    planner.plan = plan
+    try:
+        q = sim.arm_q()
+        for slack, want in ((0.0, [planner.padding_m] * 2), (POUR_SLIP_M, [planner.padding_m + POUR_SLIP_M,
+                                                                        planner.padding_m])):
+            runner.held = Held("bottle", g, 0.06, np.linalg.inv(g.T_obj_tcp), slack_m=slack)
+            asked.clear()
+            with pytest.raises(OracleFailure):
+                runner._plan_to(q, q_goal=q + 0.1)
+            assert asked == pytest.approx(want)
+    finally:
+        planner.plan = plan0
+        runner.held = None
+    assert POUR_SLIP_M >= 0.009
+
+
 def test_a_bottle_for_the_basket_is_held_level_by_its_neck(sim):
     """Into a deep container the bottle is held by its neck (the hand stays above the rim), level:
     the 30-deg pitched neck grip closes its lower pad on the shoulder's cone and the bottle squeezed

@@ -65,6 +65,7 @@ STAND_INS = {
 }
 RELEASE_CLEARANCE_M = {"inside": 0.012, "on": 0.006}  # the oracle's: 2 x / 1 x PLACE_CLEARANCE_M
 PLACEMENT_KINDS = ("pick_place", "stack")
+WINDOW_MARGIN = 0.05  # the edit window's margin, x the view's width (16 px at 320x240)
 
 
 class ImaginationError(ValueError):
@@ -275,18 +276,20 @@ def _fill_origin(mem, oid: int, pre: list[dict], views: list, subscene: str, pla
                  dilate_px: int = 2, inpaint_radius_px: int = 3, above_plane_m: float = 0.01,
                  fill_voxel_m: float = 0.005):
     """Inpaint the origin's hole in each reference view; returns (edited memory with the fill
-    Gaussians merged, the inpainted target views, info)."""
+    Gaussians merged, the inpainted target views, info, per view the edited pixels: the hole and
+    where the object now shows)."""
     import cv2
 
     from tamma_lerobot.perception.gaussians import GaussianModel
     from tamma_lerobot.perception.pointcloud import depth_to_points
 
-    targets, fills, labels, n_hole = [], [], [], 0
+    targets, fills, labels, edits, n_hole = [], [], [], [], 0
     support_ids: list[int] = []
     for k, (v, r0) in enumerate(zip(views, pre, strict=True)):
         r = mem.render(v.T_map_cam, v.intrinsics)
         was = _dilate(r0["instance"] == oid, dilate_px)
         hole = was & (r["instance"] != oid)  # (same subscene: the object may now stand in front)
+        edits.append(was | (r["instance"] == oid))
         d_plane = _plane_depth(v.intrinsics, v.T_map_cam, plane)
         # what the memory shows behind the object: keep it where it is a real surface above the support
         dm = r["depth_median"]
@@ -314,7 +317,7 @@ def _fill_origin(mem, oid: int, pre: list[dict], views: list, subscene: str, pla
             labels.append(np.full(fill.shape, -1, np.int64))
     info = {"hole_pixels": n_hole, "fill_gaussians": 0, "support_instance": None}
     if not fills:
-        return mem, targets, info
+        return mem, targets, info, edits
     sup = int(np.bincount(support_ids).argmax()) if support_ids else -1
     info["support_instance"] = sup if sup >= 0 else None
     for lab in labels:
@@ -329,7 +332,47 @@ def _fill_origin(mem, oid: int, pre: list[dict], views: list, subscene: str, pla
         raise ImaginationError(f"fill Gaussians got subscenes {add.subscene_names}, the memory has "
                                f"{model.subscene_names}")
     info["fill_gaussians"] = len(add)
-    return _memory_from(mem, GaussianModel.concat([model, add])), targets, info
+    return _memory_from(mem, GaussianModel.concat([model, add])), targets, info, edits
+
+
+def edit_window(mask: np.ndarray, margin_px: int, min_px: int = 24) -> tuple[int, int, int, int] | None:
+    """The box ``(x0, y0, x1, y1)`` around ``mask``'s pixels grown by ``margin_px`` on each side (and to
+    at least ``min_px`` per side, as far as the image allows), clipped to the image; None when the mask
+    is empty."""
+    ys, xs = np.nonzero(mask)
+    if not len(xs):
+        return None
+    H, W = mask.shape
+    box = []
+    for lo, hi, n in ((xs.min(), xs.max() + 1, W), (ys.min(), ys.max() + 1, H)):
+        lo, hi = int(lo) - margin_px, int(hi) + margin_px
+        short = min(n, min_px) - (hi - lo)
+        if short > 0:
+            lo, hi = lo - short // 2, hi + short - short // 2
+        lo, hi = max(0, lo - max(0, hi - n)), min(n, hi + max(0, -lo))  # slide back inside, then clip
+        box.append((max(0, lo), min(n, hi)))
+    (x0, x1), (y0, y1) = box
+    return x0, y0, x1, y1
+
+
+def _box_of(view) -> list[int]:
+    """(x0, y0, x1, y1) of a fine-tune target in its full view (the whole image when not cropped)."""
+    i = view.intrinsics
+    return list(view.meta.get("window", (0, 0, int(i.width), int(i.height))))
+
+
+def _windows(targets: list, edits: list, margin: float | None) -> list:
+    """The fine-tune targets cut to the edited region of each view, grown by ``margin`` x the view's
+    width (None: whole views); a view whose edit is empty is left out: fine-tuning on it could only
+    blur what nothing changed."""
+    if margin is None:
+        return list(targets)
+    out = []
+    for t, m in zip(targets, edits, strict=True):
+        box = edit_window(m, round(float(margin) * t.intrinsics.width))
+        if box is not None and (t.depth[box[1]:box[3], box[0]:box[2]] > 0).any():
+            out.append(t.crop(box))
+    return out
 
 
 def _estimate(mem, oid: int, views: list, category: str, plane: np.ndarray, yaw_ref: float, *,
@@ -391,13 +434,18 @@ def pose_deviation(T_a, T_b, category: str | None = None) -> dict:
 # ---- TaMMa's method ------------------------------------------------------------------------------
 def imagine_placement(memory, world, task: dict, iters: int = 150, n_views: int = 3, method: str = "inpaint", *,
                       train_scale: float = 1.0, radius_m: float = 0.1, min_neighbours: int = 100,
-                      target_views=None, keep_memory: bool = False, seed: int = 0, **kw) -> dict:
+                      target_views=None, keep_memory: bool = False, seed: int = 0, window: float | None = None,
+                      **kw) -> dict:
     """Imagine ``task`` (``{"kind": "pick_place"|"stack", "object": name, "target": name}``, names of
     ``world.objects`` whose ``"instance"`` is the memory's instance id) by editing a copy of ``memory``
     and estimate the placement from the edited memory (module docstring). ``iters``: fine-tune
     iterations per edited subscene (paper: 150); ``n_views``: reference views per subscene (paper: 3);
-    ``train_scale``: fine-tune resolution factor. ``method="render_and_compare"`` runs the baseline
-    instead (it needs ``target_views``: images of the scene after the placement).
+    ``train_scale``: fine-tune resolution factor. ``window``: None fine-tunes on the whole reference
+    views (the paper); a number, on the window around each view's edited pixels (the origin's hole
+    and the object where it now shows) grown on each side by that fraction of the view's width
+    (``WINDOW_MARGIN``): elsewhere the target is the memory's own render, which adds cost, not
+    signal (``benchmarks/bench_imagine.py`` measures both). ``method="render_and_compare"`` runs the baseline instead (it needs ``target_views``:
+    images of the scene after the placement).
 
     Returns ``T_map_obj`` (the estimated placement lifted by the oracle's release clearance: the goal
     for ``runner.placement_override``), ``T_rest`` (estimated resting pose), ``T_rule`` (the rule pose
@@ -454,26 +502,30 @@ def imagine_placement(memory, world, task: dict, iters: int = 150, n_views: int 
     # 2. the origin's hole: inpaint, merge, fine-tune
     t0 = time.perf_counter()
     fill = {"hole_pixels": 0, "fill_gaussians": 0, "support_instance": None}
-    otargets = []
+    otargets, oedits = [], []
     if oviews:
-        mem, otargets, fill = _fill_origin(mem, oid, pre, oviews, origin, _plane_of(T_obj))
+        mem, otargets, fill, oedits = _fill_origin(mem, oid, pre, oviews, origin, _plane_of(T_obj))
+    owin = _windows(otargets, oedits, window)
     timings["inpaint"] = time.perf_counter() - t0
-    ft_its, ft_s = 0, 0.0
-    if otargets and iters > 0:
+    ft_its, ft_s, wins = 0, 0.0, {}
+    if owin and iters > 0:
         t0 = time.perf_counter()
-        mem.finetune(origin, otargets, iters=iters, **fit_kw)
+        wins[origin] = [_box_of(t) for t in owin]
+        mem.finetune(origin, owin, iters=iters, **fit_kw)
         ft_its, ft_s = ft_its + mem.last_report.iters, ft_s + mem.last_report.seconds
         timings["finetune_origin"] = time.perf_counter() - t0
 
     # 3. the destination: fine-tune on its reference views as the edited memory renders them
     if dsub != origin or not otargets:
         t0 = time.perf_counter()
-        dtargets = [_to_view(mem.render(v.T_map_cam, v.intrinsics), v, dsub, f"{dsub}/edited{k}")
-                    for k, v in enumerate(dviews)]
+        renders = [mem.render(v.T_map_cam, v.intrinsics) for v in dviews]
+        dtargets = [_to_view(r, v, dsub, f"{dsub}/edited{k}") for k, (r, v) in enumerate(zip(renders, dviews))]
+        dwin = _windows(dtargets, [r["instance"] == oid for r in renders], window)
         timings["render_destination"] = time.perf_counter() - t0
-        if iters > 0:
+        if iters > 0 and dwin:
             t0 = time.perf_counter()
-            mem.finetune(dsub, dtargets, iters=iters, **fit_kw)
+            wins[dsub] = [_box_of(t) for t in dwin]
+            mem.finetune(dsub, dwin, iters=iters, **fit_kw)
             ft_its, ft_s = ft_its + mem.last_report.iters, ft_s + mem.last_report.seconds
             timings["finetune_destination"] = time.perf_counter() - t0
 
@@ -488,6 +540,7 @@ def imagine_placement(memory, world, task: dict, iters: int = 150, n_views: int 
     return {"T_map_obj": T_out, "T_rest": T_rest, "T_rule": T_rule, "mode": mode,
             "deviation": pose_deviation(T_rest, T_rule, obj["category"]),
             "its_per_s": (ft_its / ft_s) if ft_s > 0 else float("nan"), "finetune_iters": ft_its,
+            "window": window, "finetune_windows": wins,
             "timings": timings, "estimate": est, "origin": origin, "destination": dsub,
             "reference_views": [v.name for v in dviews], "n_inserted": n_inserted, "fill": fill,
             "method": "inpaint", "stand_ins": dict(STAND_INS), **({"memory": mem} if keep_memory else {})}

@@ -570,11 +570,12 @@ class PandaPlanner:
         return q
 
     def plan(self, q_start, q_goal, timeout_s: float = 5.0, shortcut: bool = True,
-             seed: int | None = None) -> JointPath:
-        """Collision-free joint path from ``q_start`` to ``q_goal`` (RRT-Connect, then shortcuts)."""
+             seed: int | None = None, padding_m: float | None = None) -> JointPath:
+        """Collision-free joint path from ``q_start`` to ``q_goal`` (RRT-Connect, then shortcuts),
+        keeping ``padding_m`` of clearance (default: the planner's ``padding_m``) where it can."""
         t0 = time.perf_counter()
         qs, qg = self._check_endpoint(q_start, "start"), self._check_endpoint(q_goal, "goal")
-        pad = self.padding_m
+        pad = self.padding_m if padding_m is None else float(padding_m)
         if pad > 0 and (self.in_collision(qs, pad) or self.in_collision(qg, pad)):
             # an endpoint is closer than the padding (a grasp, a placement): keep what clearance it has
             pad = round(min(pad, 0.9 * self.min_distance(qs), 0.9 * self.min_distance(qg)), 4)

@@ -54,6 +54,9 @@ class TammaConfig(PreTrainedConfig):
         imagine: estimate placement poses by editing the scene memory ("imagine before you do it");
             False places at the rule's pose computed from the destination's estimated pose.
         imagine_iters: fine-tune iterations of the edited subscene (paper: 150).
+        imagine_window: fine-tune on the window around the edit in each reference view (the origin's
+            hole, the object at its new place; ``perception.imagine.WINDOW_MARGIN`` around it);
+            False: on the whole views, as the paper (the same loss on pixels the edit did not change).
         concurrent: drive towards the coarse target while the subscene is refined (paper); False
             refines first, then drives (the sequential baseline).
         train_resolution: (width, height) at which the scene memory renders for optimisation.
@@ -78,6 +81,7 @@ class TammaConfig(PreTrainedConfig):
     fine_min_score: float = 0.6
     imagine: bool = True
     imagine_iters: int = 150
+    imagine_window: bool = True
     concurrent: bool = True
     train_resolution: tuple[int, int] = (160, 120)
     cache_dir: str = "~/.cache/tamma_lerobot/scene_memory"

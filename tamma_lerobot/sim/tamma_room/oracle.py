@@ -62,6 +62,8 @@ PICKABLE_CATEGORIES = ("cube", "sponge", "toy", "cup", "mug")  # objects of pick
 RECEPTACLES = ("basket", "bowl", "plate")  # targets of pick_place tasks (the object goes inside)
 POUR_TARGETS = ("cup", "mug")
 POUR_SUCCESS_ML = 150.0
+# measured: 9 mm along the fingers at 140 deg (long room 100); the put-down keeps that much more clearance
+POUR_SLIP_M = 0.01
 # a placed object is let go this high above its support: the grasp is known to a few mm (objects
 # slide in the fingers), and pressing it down would push it into (or through) a thin support
 PLACE_CLEARANCE_M = 0.006
@@ -88,6 +90,7 @@ class Held:
     grasp: G.Grasp  # T_obj_tcp: measured after closing
     width_m: float  # finger opening on the object
     T_tcp_obj: np.ndarray
+    slack_m: float = 0.0  # how far the object may have moved in the hand since it was measured
 
 
 @dataclass
@@ -411,9 +414,12 @@ class OracleTaskRunner:
                 q_goal = self._timed(pl.ik, T_goal, q_seed=q0)
             except UnreachablePose as err:
                 raise OracleFailure(stage, what, f"{'; '.join(errors)}; IK: {err}") from err
+        # an object that may have slid in the hand gets that much more clearance while it can
+        slack = self.held.slack_m if self.held is not None else 0.0
         for attempt in range(6 if upright else 2):
+            pad = pl.padding_m + (slack if attempt == 0 else 0.0)
             try:
-                path = self._timed(pl.plan, q0, q_goal, timeout_s=self.plan_timeout_s, seed=attempt)
+                path = self._timed(pl.plan, q0, q_goal, timeout_s=self.plan_timeout_s, seed=attempt, padding_m=pad)
             except PlanningFailed as err:
                 errors.append(f"rrt: {err}")
                 continue
@@ -1018,6 +1024,8 @@ class OracleTaskRunner:
                       allowed=(bottle,))
         self._settle()
         self._poured(bottle, cup)
+        if self.held is not None:  # tilted to 140 deg, the bottle may have slid along the fingers
+            self.held.slack_m = POUR_SLIP_M
         poured = self._cup_ml(cup)
         if not self._holding(bottle):
             self._abort_hold()

@@ -318,5 +318,11 @@ def test_a_fine_pose_far_from_the_coarse_one_needs_a_good_fit():
     assert trust_fine_pose(coarse, coarse + [0.031, 0.0, 0.0], 1.0)  # far, but a good fit
     assert trust_fine_pose(coarse, coarse + [0.005, -0.004, 0.02], 0.1)  # near: a refinement
     assert trust_fine_pose(coarse, coarse + [0.0, 0.05, 0.0], 0.3, max_shift_m=0.06)
+    # a basket or a pot needs a fit that locked: long room 100's basket slid 3.0 cm at score 0.67
+    assert trust_fine_pose(coarse, coarse + [0.0298, 0.0, 0.0], 0.672, category="cube")
+    assert not trust_fine_pose(coarse, coarse + [0.0298, 0.0, 0.0], 0.672, category="basket")
+    assert not trust_fine_pose(coarse, coarse + [0.02, 0.0, 0.0], 0.85, category="pot")
+    assert trust_fine_pose(coarse, coarse + [0.025, 0.0, 0.0], 0.987, category="pot")  # locked
+    assert trust_fine_pose(coarse, coarse + [0.006, 0.0, 0.0], 0.2, category="basket")  # near
     with pytest.raises(ValueError, match="fine_min_score"):
         TammaConfig(fine_min_score=1.5)

@@ -35,11 +35,23 @@ logger = logging.getLogger(__name__)
 SEMANTICS_VERSION = 9  # bump when segmentation or fusion changes: cached semantics are rebuilt
 
 
+# A walled container's template fit either locks (score >= 0.94 and <= 0.8 cm from the truth over
+# bench_tamma's 45 rooms) or slides a wall's width (3-10 cm at scores <= 0.67, one of them only 3.0
+# cm from its coarse centre: long room 100's basket, where the bottle then came down on the rim),
+# while its coarse centre, the middle of many wall points, was within 0.3 cm of the truth
+WALLED = ("basket", "pot")
+WALLED_MAX_SHIFT_M, WALLED_MIN_SCORE = 0.01, 0.9
+
+
 def trust_fine_pose(coarse_centre, fine_centre, score: float, max_shift_m: float = 0.03,
-                    min_score: float = 0.6) -> bool:
+                    min_score: float = 0.6, category: str | None = None) -> bool:
     """Whether a fine (refined) pose replaces the coarse one: it stays within ``max_shift_m`` of the
     coarse centre in the table plane, or its template fit is good (``score >= min_score``). A fine
-    pose that moved far with a poor fit has most likely matched the template to the wrong surface."""
+    pose that moved far with a poor fit has most likely matched the template to the wrong surface.
+    For a walled container (``WALLED``) the bounds tighten to ``WALLED_MAX_SHIFT_M`` and
+    ``WALLED_MIN_SCORE``."""
+    if category in WALLED:
+        max_shift_m, min_score = min(max_shift_m, WALLED_MAX_SHIFT_M), max(min_score, WALLED_MIN_SCORE)
     shift = float(np.linalg.norm(np.asarray(fine_centre, float)[:2] - np.asarray(coarse_centre, float)[:2]))
     return shift <= max_shift_m or float(score) >= min_score
 
@@ -263,7 +275,7 @@ class Perception:
             T = np.asarray(est.T_map_obj, float)
             fine = (T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3]  # the template box's centre, map frame
             if not trust_fine_pose(o["centre"], fine, est.score, self.cfg.fine_max_shift_m,
-                                   self.cfg.fine_min_score):
+                                   self.cfg.fine_min_score, category=o["category"]):
                 poses[name] = {"kept_coarse": np.round(np.asarray(o["centre"], float), 4).tolist(),
                                "rejected_centre": np.round(fine, 4).tolist(), "score": round(float(est.score), 3),
                                "n_points": int(est.n_points)}

@@ -198,6 +198,30 @@ def test_finetune_returns_its_rate_and_only_touches_its_subscene(memory, scan):
     assert fut.result().iters < 10_000 and mem.refining == []
 
 
+def test_a_culled_fine_tune_equals_one_that_renders_everything(memory):
+    """Fine-tuning on a window of a view: the Gaussians that reach no view are left out of the
+    render (``fit(cull=True)``); the result is the same as rendering the whole memory every step."""
+    from tamma_lerobot.perception.gaussians.trainer import fit
+
+    mem = memory
+    sidx = mem.subscenes.index("table_2")
+    m = mem.model
+    v = mem.views_of("table_2")[0]
+    W, H = v.intrinsics.width, v.intrinsics.height
+    win = [v.crop((W // 4, H // 4, W // 2, H // 2))]
+    out = []
+    for cull in (False, True):
+        sub, frozen = m.subset(m.subscene == sidx), m.subset(m.subscene != sidx)
+        rep = fit(sub, win, 6, frozen=frozen, strategy=None, depth_weight=0.0, cull=cull, tile=8)
+        out.append((sub, rep))
+    (a, ra), (b, rb) = out
+    assert ra.n_rendered is None and rb.n_rendered < 0.5 * len(m), rb.n_rendered
+    assert len(b) == len(a) and np.allclose(ra.losses, rb.losses, rtol=1e-4)
+    for k, x in a.tensors().items():
+        assert torch.allclose(x, b.tensors()[k], atol=1e-5), k
+    assert not torch.equal(a.means, m.subset(m.subscene == sidx).means)  # it did train
+
+
 def test_save_load_round_trip_is_bit_exact_and_the_cache_hits(scan, tmp_path, monkeypatch):
     views, labels = scan["views"], scan["labels"]
     mem = SceneMemory.build_or_load(views, tmp_path, labels, instance_names=scan["names"])

@@ -433,10 +433,11 @@ class SceneMemory:
                  **fit_kw) -> float:
         """Fine-tune ``subscene``'s Gaussians on ``views`` (e.g. the edited subscene's target images)
         with ``l1 * L1 + dssim * (1 - SSIM)``, no densification, no depth term unless
-        ``depth_weight`` is given. Returns iterations per second (the report is ``last_report``)."""
+        ``depth_weight`` is given; only the Gaussians that reach a view are rendered (``fit(cull=True)``).
+        Returns iterations per second (the report is ``last_report``)."""
         views = validate_views(list(views))
         self._sidx(subscene)
-        kw = {"tile": RENDER_TILE, "k_cap": RENDER_K_CAP, "strategy": None, "depth_weight": 0.0, **fit_kw}
+        kw = {"tile": RENDER_TILE, "k_cap": RENDER_K_CAP, "strategy": None, "depth_weight": 0.0, "cull": True, **fit_kw}
         report = self._train(subscene, views, iters, None, {"l1_weight": l1, "dssim_weight": dssim, **kw})
         return report.its_per_s
 

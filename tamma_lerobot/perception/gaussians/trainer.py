@@ -13,6 +13,9 @@ clamped to [0, 1] after each step.
 
 ``frozen``: Gaussians rendered together with the trained ones but not optimised (the rest of the
 scene when refining one subscene; their pixels then are not the trained Gaussians' to explain).
+``cull``: without densification, render only the Gaussians whose 3-sigma footprint (plus a margin)
+reaches some training view: the others can get no gradient and add nothing to any render, but
+the rasteriser would still project them every step (small windows of a large memory: most of them).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from tamma_lerobot.perception.pointcloud import PinholeIntrinsics
 
 from .losses import depth_l1, photometric_loss, psnr
 from .model import PARAM_NAMES, GaussianModel
-from .rasterizer import DEFAULT_K_CAP, rasterize
+from .rasterizer import DEFAULT_K_CAP, _in_image, project_gaussians, rasterize
 from .strategy import DefaultStrategy
 
 SH_C0 = 0.28209479177387814
@@ -59,6 +62,7 @@ class FitReport:
     capped_steps: int = 0  # steps where the K cap bit in at least one tile
     capped_tiles_frac: float = 0.0  # mean fraction of non-empty tiles over the cap
     dropped_pairs_frac: float = 0.0  # mean fraction of (Gaussian, tile) pairs dropped by the cap
+    n_rendered: int | None = None  # with cull: the Gaussians (trained and frozen) that reach a view
 
 
 @dataclass
@@ -111,6 +115,17 @@ def scene_scale(views) -> float:
     return max(0.1, 1.1 * float(np.linalg.norm(c - c.mean(0), axis=1).max()))
 
 
+@torch.no_grad()
+def visible_in(model: GaussianModel, targets, margin_px: float = 4.0) -> torch.Tensor:
+    """(N,) bool: the Gaussians whose 3-sigma footprint, grown by ``margin_px``, reaches at least one
+    of ``targets`` (``prepare_targets`` output: their intrinsics and poses) in front of the camera."""
+    seen = torch.zeros(len(model), dtype=torch.bool, device=model.device)
+    for t in targets:
+        pr = project_gaussians(model.means, model.quats, model.log_scales, t.T, t.intr)
+        seen |= _in_image(pr["means2d"], pr["radii"] + margin_px, pr["valid"], int(t.intr.width), int(t.intr.height))
+    return seen
+
+
 def _render(model: GaussianModel, frozen: GaussianModel | None, T, intr, k_cap, background, tile):
     if frozen is None or len(frozen) == 0:
         p = [getattr(model, k) for k in PARAM_NAMES]
@@ -148,13 +163,14 @@ def fit(model: GaussianModel, views, iters: int, *, frozen: GaussianModel | None
         strategy: DefaultStrategy | None | bool = True, l1_weight: float = 0.8, dssim_weight: float = 0.2,
         depth_weight: float = 0.5, train_scale: float = 1.0, lr: LearningRates | None = None, lr_scale: float = 1.0,
         k_cap: int = DEFAULT_K_CAP, tile: int = 16, background=None, seed: int = 0, log_every: int = 10,
-        smooth_depth: bool = True, should_stop=None) -> FitReport:
+        smooth_depth: bool = True, should_stop=None, cull: bool = False) -> FitReport:
     """Optimise ``model`` in place on ``views`` for ``iters`` steps (one random view per step).
 
     ``strategy``: ``True`` for a ``DefaultStrategy`` sized to ``iters`` (refine every 100 steps, from
     step min(100, iters / 4) to 80 % of the run; opacity reset every 1000), a ``DefaultStrategy`` of your own, or
     ``None``/``False`` for none (fine-tuning). ``eval_views``: held-out views evaluated before and after.
-    ``should_stop``: optional callable polled each step (returns True to stop early)."""
+    ``should_stop``: optional callable polled each step (returns True to stop early). ``cull``: render
+    only what reaches a training view (module docstring; needs ``strategy=None``)."""
     views = list(views)
     if not views:
         raise ValueError("fit: no training views; pass the views of the Gaussians being trained")
@@ -169,6 +185,14 @@ def fit(model: GaussianModel, views, iters: int, *, frozen: GaussianModel | None
     targets = prepare_targets(views, train_scale, model.device)
     before = evaluate(model, eval_views, frozen=frozen, k_cap=k_cap, background=background, tile=tile) if eval_views else None
     n_before = len(model)
+    full, frozen_all, keep = model, frozen, None
+    if cull:
+        if strategy is not None:
+            raise ValueError("fit: cull=True needs strategy=None (densification changes the set of Gaussians)")
+        keep = visible_in(full, targets)
+        model = full.subset(keep)  # trained on its own, written back below
+        if frozen is not None and len(frozen):
+            frozen = frozen.subset(visible_in(frozen, targets))
     opt = make_optimizer(model, scale, lr, lr_scale)
     means_lr0 = opt.param_groups[0]["lr"]
     sstate = strategy.initialize_state(model) if strategy is not None else None
@@ -206,6 +230,12 @@ def fit(model: GaussianModel, views, iters: int, *, frozen: GaussianModel | None
         if step % log_every == 0 or step == 1:
             report.losses.append(float(loss.detach()))
     dt = time.perf_counter() - t0
+    if cull:
+        report.n_rendered = len(model) + (len(frozen) if frozen is not None else 0)
+        with torch.no_grad():
+            for k in PARAM_NAMES:
+                getattr(full, k)[keep] = getattr(model, k)
+        model, frozen = full, frozen_all
     report.iters = step
     report.seconds = dt
     report.its_per_s = step / dt if dt > 0 else math.inf

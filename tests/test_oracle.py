@@ -256,6 +256,25 @@ def test_an_object_that_may_have_slid_in_the_hand_gets_more_clearance_first(sim,
     assert POUR_SLIP_M >= 0.009
 
 
+def test_a_duck_held_across_its_body_stays_in_the_hand():
+    """Tidy-up room 107: the duck pinched across its round body crept out of the pads (the opening
+    closed 7.5 mm in 20 s standing still, and it fell after ~35 s: every 6.5 m drive dropped it) while
+    MuJoCo's friction was 10x softer than its normal forces; at IMPRATIO it holds."""
+    from tamma_lerobot.sim.tamma_room import scene
+
+    seed = 107
+    with TammaRoomSim(layout="three_tables", seed=seed, width=64, height=48) as s:
+        s.reset(seed)
+        assert s.model.opt.impratio == scene.IMPRATIO
+        runner = OracleTaskRunner(s)
+        runner.pick("duck", purpose="deep")
+        assert runner.held.grasp.name.startswith("toy/duck-body")
+        w0 = s.gripper_width()
+        for _ in range(200):  # 20 s
+            s.step()
+        assert w0 - s.gripper_width() < 0.003 and runner._holding("duck")
+
+
 def test_a_bottle_for_the_basket_is_held_level_by_its_neck(sim):
     """Into a deep container the bottle is held by its neck (the hand stays above the rim), level:
     the 30-deg pitched neck grip closes its lower pad on the shoulder's cone and the bottle squeezed

@@ -14,8 +14,10 @@ is Apache-2.0) and its STL collision meshes serve as both visual and collision s
 are DAE, which MuJoCo cannot load).
 
 Physics: 500 Hz, implicitfast, Newton solver on constraint islands (one island per touching group: the
-liquid's island no longer slows every object down), elliptic friction cones with impratio 10, and
-multiccd so that cylinders and boxes rest on several contact points.
+liquid's island no longer slows every object down), elliptic friction cones with impratio 100
+(``IMPRATIO``: friction as stiff as MuJoCo lets it be next to the normal forces; at 10 a duck held
+across its round body crept out of the 5 N pads within 35 s standing still), and multiccd so that
+cylinders and boxes rest on several contact points.
 
 Randomisation (``sample_layout``) is a pure function of the seed: subscene poses jitter around the
 layout's nominal ones keeping the gaps between footprints in range, 2-3 boxes and 1-2 chairs are
@@ -68,6 +70,9 @@ GRIPPER_KP = 1000.0  # N per metre of width error, capped at GRIPPER_FORCE_N per
 FINGER_DAMPING = 50.0  # N s/m per finger: 0.1 m/s per finger at full force
 # The pads are the URDF's "rubber tip" boxes; their friction decides grasps (priority over objects).
 PAD_FRICTION = (1.5, 0.02, 0.0005)
+# soft friction creeps: at impratio 10 a duck held across its round body slid out of the 5 N pads in
+# ~35 s (held still, tidy-up room 107 dropped it on every 6.5 m drive); at 100, 0.5 mm per 10 s
+IMPRATIO = 100.0
 TCP_SITE = "panda_hand_tcp"
 WRIST_CAMERA, VIEW_CAMERA = "wrist", "view"
 _R_CV_TO_MJ = np.diag([1.0, -1.0, -1.0])  # OpenCV camera axes -> MuJoCo camera axes (and back)
@@ -815,7 +820,7 @@ def scene_xml(layout: str, width: int = 640, height: int = 480) -> str:
     zfar_m, extent = 12.0, 10.0
     return f"""<mujoco model="tamma_room_{layout}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP_S}" integrator="implicitfast" cone="elliptic" impratio="10">
+  <option timestep="{TIMESTEP_S}" integrator="implicitfast" cone="elliptic" impratio="{IMPRATIO:g}">
     <flag multiccd="enable" island="enable"/>
   </option>
   <statistic center="0 0 1" extent="{extent}"/>

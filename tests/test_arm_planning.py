@@ -180,6 +180,23 @@ def test_plan_keeps_the_clearance_it_is_asked_for(wall_problem):
     assert path.info["padding_m"] == 0.05 and far > 0.045 > near, (near, far)
 
 
+def test_plan_keeps_a_path_constraint_and_refuses_an_endpoint_outside_it(wall_problem):
+    """A held container kept upright: every configuration along the path keeps the TCP pointing
+    within 20 deg of down (around the wall, where a free path need not)."""
+    planner, qa, qb = wall_problem
+
+    def tilt(q):
+        return math.degrees(math.acos(np.clip(-planner.fk(q)[2, 2], -1.0, 1.0)))
+
+    free = planner.plan(qa, qb, timeout_s=20.0)
+    assert max(tilt(q) for q in free.interpolate(0.02)) > 45.0  # measured 77-94 deg over 3 seeds
+    path = planner.plan(qa, qb, timeout_s=30.0, constraint=lambda q: tilt(q) <= 20.0)
+    assert max(tilt(q) for q in path.interpolate(planner.step_rad / 2)) <= 21.0
+    assert planner._constraint is None  # only while it plans
+    with pytest.raises(PlanningFailed, match="violates the path constraint"):
+        planner.plan(qa, qb, constraint=lambda q: tilt(q) <= 20.0 and q is not qb and not np.allclose(q, qb))
+
+
 def test_cartesian_line_and_blended_trajectory(planner):
     q0 = planner.ik(pose(0.45, 0.1, 0.1))
     T0 = planner.fk(q0)

@@ -235,7 +235,7 @@ def test_an_object_that_may_have_slid_in_the_hand_gets_more_clearance_first(sim,
     g = next(c for c in G.grasps("bottle", o["size"]) if c.name.startswith("bottle/body"))
     asked = []
 
-    def plan(q0, q1, timeout_s=None, seed=None, padding_m=None):
+    def plan(q0, q1, timeout_s=None, seed=None, padding_m=None, **kw):
         asked.append(padding_m)
         raise PlanningFailed("stub")
 

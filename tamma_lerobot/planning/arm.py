@@ -236,6 +236,7 @@ class PandaPlanner:
 
         self.pin = pin
         self.padding_m, self.step_rad, self.max_extend_rad = float(padding_m), float(step_rad), float(max_extend_rad)
+        self._constraint = None  # plan()'s path constraint while it runs
         self.velocity_scaling, self.acceleration_scaling = float(velocity_scaling), float(acceleration_scaling)
         self.max_tcp_speed_mps = float(max_tcp_speed_mps)
         self.shortcut_iterations, self.seed = int(shortcut_iterations), int(seed)
@@ -518,9 +519,14 @@ class PandaPlanner:
         checked in bisection order so that a blocked edge fails early."""
         n = max(1, math.ceil(float(np.max(np.abs(qb - qa))) / self.step_rad))
         for i in _bisection_order(n):
-            if self.in_collision(qa + (qb - qa) * (i / n), padding_m):
+            if not self._free(qa + (qb - qa) * (i / n), padding_m):
                 return False
         return True
+
+    def _free(self, q, padding_m: float) -> bool:
+        """Out of collision (by ``padding_m``) and, while ``plan`` runs with one, within its constraint."""
+        c = self._constraint
+        return not self.in_collision(q, padding_m) and (c is None or bool(c(q)))
 
     def _describe(self, q) -> str:
         pairs = self.collision_pairs(q)
@@ -570,11 +576,23 @@ class PandaPlanner:
         return q
 
     def plan(self, q_start, q_goal, timeout_s: float = 5.0, shortcut: bool = True,
-             seed: int | None = None, padding_m: float | None = None) -> JointPath:
+             seed: int | None = None, padding_m: float | None = None, constraint=None) -> JointPath:
         """Collision-free joint path from ``q_start`` to ``q_goal`` (RRT-Connect, then shortcuts),
-        keeping ``padding_m`` of clearance (default: the planner's ``padding_m``) where it can."""
+        keeping ``padding_m`` of clearance (default: the planner's ``padding_m``) where it can.
+        ``constraint``: ``f(q) -> bool`` that every configuration checked along the path must also
+        satisfy (e.g. a held container kept upright); both endpoints must satisfy it."""
         t0 = time.perf_counter()
         qs, qg = self._check_endpoint(q_start, "start"), self._check_endpoint(q_goal, "goal")
+        for q, what in ((qs, "start"), (qg, "goal")):
+            if constraint is not None and not constraint(q):
+                raise PlanningFailed(f"the {what} configuration violates the path constraint")
+        self._constraint = constraint
+        try:
+            return self._plan(qs, qg, t0, timeout_s, shortcut, seed, padding_m)
+        finally:
+            self._constraint = None
+
+    def _plan(self, qs, qg, t0, timeout_s, shortcut, seed, padding_m) -> JointPath:
         pad = self.padding_m if padding_m is None else float(padding_m)
         if pad > 0 and (self.in_collision(qs, pad) or self.in_collision(qg, pad)):
             # an endpoint is closer than the padding (a grasp, a placement): keep what clearance it has
@@ -645,7 +663,7 @@ class PandaPlanner:
                 continue
             q1 = W[i1] + (W[i1 + 1] - W[i1]) * ((s1 - cum[i1]) / max(cum[i1 + 1] - cum[i1], 1e-12))
             q2 = W[i2] + (W[i2 + 1] - W[i2]) * ((s2 - cum[i2]) / max(cum[i2 + 1] - cum[i2], 1e-12))
-            if not self.in_collision(q1, pad) and self._edge_valid(q1, q2, pad):
+            if self._free(q1, pad) and self._edge_valid(q1, q2, pad):
                 W = W[:i1 + 1] + [q1, q2] + W[i2 + 1:]
         # final pass: from each kept waypoint jump to the farthest one it sees
         out, i = [W[0]], 0

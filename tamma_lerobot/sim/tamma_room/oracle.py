@@ -62,6 +62,9 @@ PICKABLE_CATEGORIES = ("cube", "sponge", "toy", "cup", "mug")  # objects of pick
 RECEPTACLES = ("basket", "bowl", "plate")  # targets of pick_place tasks (the object goes inside)
 POUR_TARGETS = ("cup", "mug")
 POUR_SUCCESS_ML = 150.0
+# an upright RRT (liquid inside) keeps the held axis within this of vertical at every checked
+# configuration, inside the 25 deg the whole path is then checked against
+UPRIGHT_PLAN_TILT_RAD = math.radians(20.0)
 # measured: 9 mm along the fingers at 140 deg (long room 100); the put-down keeps that much more clearance
 POUR_SLIP_M = 0.01
 # a placed object is let go this high above its support: the grasp is known to a few mm (objects
@@ -384,6 +387,13 @@ class OracleTaskRunner:
         """A container with liquid in it (kept upright while it moves)."""
         return self.spec(name).interior is not None and self._liquid_ml(name) > 0.0
 
+    def _upright_within(self, max_tilt_rad: float):
+        """``f(q) -> bool``: the held object's axis within ``max_tilt_rad`` of vertical at ``q``."""
+        if self.held is None:
+            return None
+        R_tcp_obj, c, fk = self.held.T_tcp_obj[:3, :3], math.cos(max_tilt_rad), self.planner.fk
+        return lambda q: float((fk(q)[:3, :3] @ R_tcp_obj)[2, 2]) >= c
+
     def _tilt_ok(self, W: np.ndarray, max_tilt_rad: float) -> bool:
         if self.held is None:
             return True
@@ -418,8 +428,11 @@ class OracleTaskRunner:
         slack = self.held.slack_m if self.held is not None else 0.0
         for attempt in range(6 if upright else 2):
             pad = pl.padding_m + (slack if attempt == 0 else 0.0)
+            # upright: after two free tries, RRT is held to the upright configurations themselves
+            keep = self._upright_within(UPRIGHT_PLAN_TILT_RAD) if upright and attempt >= 2 else None
             try:
-                path = self._timed(pl.plan, q0, q_goal, timeout_s=self.plan_timeout_s, seed=attempt, padding_m=pad)
+                path = self._timed(pl.plan, q0, q_goal, timeout_s=self.plan_timeout_s, seed=attempt, padding_m=pad,
+                                   constraint=keep)
             except PlanningFailed as err:
                 errors.append(f"rrt: {err}")
                 continue

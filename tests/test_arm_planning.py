@@ -294,6 +294,16 @@ SIZES = {"cup": (0.07, 0.07, 0.10), "mug": (0.115, 0.08, 0.10), "bottle": (0.065
          "pot": (0.26, 0.20, 0.14), "sponge": (0.10, 0.07, 0.03), "toy": (0.08, 0.05, 0.06)}
 
 
+def test_a_basket_blocks_paths_up_to_its_rim():
+    """The planning box of a 12 cm basket reaches its rim (pour room 108: a box of 0.6 of its height
+    let a path carry the bottle's bottom into the real rim)."""
+    size = (0.30, 0.22, 0.12)
+    shape, T = G.object_shape("basket", size)
+    assert T[2, 3] + shape.halfSide[2] == pytest.approx(0.12)
+    assert T[2, 3] - shape.halfSide[2] == pytest.approx(0.0)
+    assert 2 * shape.halfSide[0] == pytest.approx(0.30) and 2 * shape.halfSide[1] == pytest.approx(0.22)
+
+
 def test_every_category_has_a_feasible_grasp(planner):
     planner.add_box("table", (0.6, 1.0, 0.04), pose(0.6, 0.0, TABLE_Z - 0.02, np.eye(3)))
     T_arm_obj = pose(0.5, 0.0, TABLE_Z, np.eye(3))

@@ -262,8 +262,9 @@ def grasps(category: str, size, **kw) -> list[Grasp]:
 
 def object_shape(category: str, size) -> tuple[object, np.ndarray]:
     """A convex collision shape for the object and its pose in the object frame: a cylinder for the
-    round categories (body only, handles left out), a box otherwise (a basket up to its rim, 0.6 of
-    its height, so that its handle stays free)."""
+    round categories (body only, handles left out), a box otherwise, a basket's up to its full
+    height (its walls' top: a box of 0.6 of it let a path carry the bottle's bottom into the rim
+    of a 12 cm basket, pour room 108; a grasp of its handle is allowed to touch it anyway)."""
     from tamma_lerobot.planning import arm
 
     sx, sy, sz = (float(v) for v in size)
@@ -271,8 +272,6 @@ def object_shape(category: str, size) -> tuple[object, np.ndarray]:
         return arm.cylinder(sx / 2, sz), _trans(0.0, 0.0, sz / 2)
     if category in ("mug", "pot"):
         return arm.cylinder(sy / 2, sz), _trans(0.0, 0.0, sz / 2)
-    if category == "basket":
-        return arm.box((sx, sy, 0.6 * sz)), _trans(0.0, 0.0, 0.3 * sz)
     return arm.box((sx, sy, sz)), _trans(0.0, 0.0, sz / 2)
 
 

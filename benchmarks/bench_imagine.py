@@ -153,8 +153,8 @@ def run_subscene(k: int, seed: int, table_name: str, tasks, args) -> list[dict]:
         dest_err = im.pose_deviation(world.objects[b]["T_map_obj"], gt[b]["T_map_obj"])
         try:
             ip = im.imagine_placement(mem, world, task, iters=args.iters, n_views=3, train_scale=args.train_scale)
-            ipw = im.imagine_placement(mem, world, task, iters=args.iters, n_views=3, train_scale=args.train_scale,
-                                       window=im.WINDOW_MARGIN)
+            ipw = im.imagine_placement(mem, world, task, iters=args.iters, n_views=3,
+                                       train_scale=args.train_scale, window=im.WINDOW_MARGIN)
         except im.ImaginationError as err:
             print(f"  subscene {k} {a}->{b}: imagination failed: {err}")
             continue
@@ -188,9 +188,10 @@ def run_subscene(k: int, seed: int, table_name: str, tasks, args) -> list[dict]:
         rows.append(row)
         print(f"  subscene {k} (seed {seed} {table_name}) {row['task']}: perceived err obj {row['obj_err_cm']:.2f} / "
               f"dest {row['dest_err_cm']:.2f} cm | inpaint {row['ip_dev_cm']:.2f} cm @ {row['ip_hz']:.2f} Hz "
-              f"({row['ip_s']:.0f} s), window {row['ipw_dev_cm']:.2f} cm @ {row['ipw_hz']:.2f} Hz ({row['ipw_s']:.0f} s, "
-              f"{100 * row['ipw_px_frac']:.0f} % of the pixels) | r&c {row['rc_init_cm']:.2f} -> {row['rc_opt_cm']:.2f} -> "
-              f"{row['rc_dev_cm']:.2f} cm @ {row['rc_hz']:.2f} Hz ({row['rc_s']:.0f} s) | geometry "
+              f"({row['ip_s']:.0f} s), window {row['ipw_dev_cm']:.2f} cm @ {row['ipw_hz']:.2f} Hz "
+              f"({row['ipw_s']:.0f} s, {100 * row['ipw_px_frac']:.0f} % of the pixels) | "
+              f"r&c {row['rc_init_cm']:.2f} -> {row['rc_opt_cm']:.2f} -> {row['rc_dev_cm']:.2f} cm @ "
+              f"{row['rc_hz']:.2f} Hz ({row['rc_s']:.0f} s) | geometry "
               f"{row['geo_ip_cm']:.2f} / {row['geo_rc_cm']:.2f} cm", flush=True)
     sim.close()
     return rows
@@ -250,8 +251,9 @@ def report(rows: list[dict], args, wall: float) -> str:
               f"speed ratio inpainting / R&C = {mr('ip_hz') / max(mr('rc_hz'), 1e-9):.2f} (paper 1.65). End-to-end "
               f"per task: inpainting {mr('ip_s'):.0f} s (copy, move, inpaint, fine-tune, estimate), R&C "
               f"{mr('rc_s'):.0f} s. Edit window vs whole views: {mr('ipw_hz') / max(mr('ip_hz'), 1e-9):.2f}x "
-              f"the fine-tune rate ({100 * mr('ipw_px_frac'):.0f} % of the pixels), deviation {mr('ipw_dev_cm'):.2f} "
-              f"vs {mr('ip_dev_cm'):.2f} cm, end-to-end {mr('ipw_s'):.0f} vs {mr('ip_s'):.0f} s.", "",
+              f"the fine-tune rate ({100 * mr('ipw_px_frac'):.0f} % of the pixels), deviation "
+              f"{mr('ipw_dev_cm'):.2f} vs {mr('ip_dev_cm'):.2f} cm, end-to-end {mr('ipw_s'):.0f} vs "
+              f"{mr('ip_s'):.0f} s.", "",
               "| Subscene | Task | perceived pose error: object / destination (cm) | inpainting (cm, yaw deg) "
               "| R&C start -> optimised frame -> read out (cm; yaw deg) | edited geometry: inpainting / R&C (cm) |",
               "|---|---|---|---|---|---|"]

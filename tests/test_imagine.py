@@ -211,7 +211,7 @@ def test_windowed_fine_tune_moves_only_what_its_windows_see_and_finds_the_same_p
             u, w = i.fx * pc[:, 0] / pc[:, 2] + i.cx, i.fy * pc[:, 1] / pc[:, 2] + i.cy
             r = 3.0 * rad * i.fx / np.maximum(pc[:, 2], 1e-3) + 2.0  # the splat's 3-sigma reach, px
         seen |= (pc[:, 2] > 0) & (u > x0 - r) & (u < x1 + r) & (w > y0 - r) & (w < y1 + r)
-    moved = (a.means - b.means).abs().amax(1).detach().numpy() + (a.colors - b.colors).abs().amax(1).detach().numpy()
+    moved = ((a.means - b.means).abs().amax(1) + (a.colors - b.colors).abs().amax(1)).detach().numpy()
     assert (~seen).sum() > 500 and (moved[~seen] == 0).all() and (moved[seen] > 0).mean() > 0.5, (
         seen.sum(), len(P), (moved[~seen] > 0).sum(), (moved[seen] > 0).mean())
 

@@ -434,8 +434,8 @@ def pose_deviation(T_a, T_b, category: str | None = None) -> dict:
 # ---- TaMMa's method ------------------------------------------------------------------------------
 def imagine_placement(memory, world, task: dict, iters: int = 150, n_views: int = 3, method: str = "inpaint", *,
                       train_scale: float = 1.0, radius_m: float = 0.1, min_neighbours: int = 100,
-                      target_views=None, keep_memory: bool = False, seed: int = 0, window: float | None = None,
-                      **kw) -> dict:
+                      target_views=None, keep_memory: bool = False, seed: int = 0,
+                      window: float | None = None, **kw) -> dict:
     """Imagine ``task`` (``{"kind": "pick_place"|"stack", "object": name, "target": name}``, names of
     ``world.objects`` whose ``"instance"`` is the memory's instance id) by editing a copy of ``memory``
     and estimate the placement from the edited memory (module docstring). ``iters``: fine-tune
@@ -444,8 +444,8 @@ def imagine_placement(memory, world, task: dict, iters: int = 150, n_views: int 
     views (the paper); a number, on the window around each view's edited pixels (the origin's hole
     and the object where it now shows) grown on each side by that fraction of the view's width
     (``WINDOW_MARGIN``): elsewhere the target is the memory's own render, which adds cost, not
-    signal (``benchmarks/bench_imagine.py`` measures both). ``method="render_and_compare"`` runs the baseline instead (it needs ``target_views``:
-    images of the scene after the placement).
+    signal (``benchmarks/bench_imagine.py`` measures both). ``method="render_and_compare"`` runs the
+    baseline instead (it needs ``target_views``: images of the scene after the placement).
 
     Returns ``T_map_obj`` (the estimated placement lifted by the oracle's release clearance: the goal
     for ``runner.placement_override``), ``T_rest`` (estimated resting pose), ``T_rule`` (the rule pose
@@ -519,7 +519,8 @@ def imagine_placement(memory, world, task: dict, iters: int = 150, n_views: int 
     if dsub != origin or not otargets:
         t0 = time.perf_counter()
         renders = [mem.render(v.T_map_cam, v.intrinsics) for v in dviews]
-        dtargets = [_to_view(r, v, dsub, f"{dsub}/edited{k}") for k, (r, v) in enumerate(zip(renders, dviews))]
+        dtargets = [_to_view(r, v, dsub, f"{dsub}/edited{k}")
+                    for k, (r, v) in enumerate(zip(renders, dviews, strict=True))]
         dwin = _windows(dtargets, [r["instance"] == oid for r in renders], window)
         timings["render_destination"] = time.perf_counter() - t0
         if iters > 0 and dwin:

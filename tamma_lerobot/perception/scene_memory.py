@@ -437,7 +437,8 @@ class SceneMemory:
         Returns iterations per second (the report is ``last_report``)."""
         views = validate_views(list(views))
         self._sidx(subscene)
-        kw = {"tile": RENDER_TILE, "k_cap": RENDER_K_CAP, "strategy": None, "depth_weight": 0.0, "cull": True, **fit_kw}
+        kw = {"tile": RENDER_TILE, "k_cap": RENDER_K_CAP, "strategy": None, "depth_weight": 0.0, "cull": True,
+              **fit_kw}
         report = self._train(subscene, views, iters, None, {"l1_weight": l1, "dssim_weight": dssim, **kw})
         return report.its_per_s
 

@@ -53,12 +53,14 @@ class RGBDView:
         W, H = int(self.intrinsics.width), int(self.intrinsics.height)
         x0, y0, x1, y1 = (int(b) for b in box)
         if not (0 <= x0 < x1 <= W and 0 <= y0 < y1 <= H):
-            raise ScanError(f"view {self.name}: crop {(x0, y0, x1, y1)} is empty or outside the {W}x{H} image")
+            raise ScanError(f"view {self.name}: crop {(x0, y0, x1, y1)} is empty or outside the {W}x{H} "
+                            "image")
         i = self.intrinsics
         intr = PinholeIntrinsics(fx=i.fx, fy=i.fy, cx=i.cx - x0, cy=i.cy - y0, width=x1 - x0, height=y1 - y0)
-        return RGBDView(np.ascontiguousarray(self.rgb[y0:y1, x0:x1]), np.ascontiguousarray(self.depth[y0:y1, x0:x1]),
-                        self.T_map_cam, intr, self.subscene,
-                        {**self.meta, "name": f"{self.name}[{x0}:{x1},{y0}:{y1}]", "window": (x0, y0, x1, y1)})
+        meta = {**self.meta, "name": f"{self.name}[{x0}:{x1},{y0}:{y1}]", "window": (x0, y0, x1, y1)}
+        rgb = np.ascontiguousarray(self.rgb[y0:y1, x0:x1])
+        depth = np.ascontiguousarray(self.depth[y0:y1, x0:x1])
+        return RGBDView(rgb, depth, self.T_map_cam, intr, self.subscene, meta)
 
     def validate(self) -> RGBDView:
         """Raise ``ScanError`` naming the view and the fix when anything is unusable."""

@@ -122,7 +122,8 @@ def visible_in(model: GaussianModel, targets, margin_px: float = 4.0) -> torch.T
     seen = torch.zeros(len(model), dtype=torch.bool, device=model.device)
     for t in targets:
         pr = project_gaussians(model.means, model.quats, model.log_scales, t.T, t.intr)
-        seen |= _in_image(pr["means2d"], pr["radii"] + margin_px, pr["valid"], int(t.intr.width), int(t.intr.height))
+        W, H = int(t.intr.width), int(t.intr.height)
+        seen |= _in_image(pr["means2d"], pr["radii"] + margin_px, pr["valid"], W, H)
     return seen
 
 
@@ -188,7 +189,7 @@ def fit(model: GaussianModel, views, iters: int, *, frozen: GaussianModel | None
     full, frozen_all, keep = model, frozen, None
     if cull:
         if strategy is not None:
-            raise ValueError("fit: cull=True needs strategy=None (densification changes the set of Gaussians)")
+            raise ValueError("fit: cull=True needs strategy=None (densification changes the Gaussians)")
         keep = visible_in(full, targets)
         model = full.subset(keep)  # trained on its own, written back below
         if frozen is not None and len(frozen):

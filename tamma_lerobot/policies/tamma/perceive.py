@@ -333,8 +333,9 @@ class Perception:
         try:
             w, _ = self.cfg.train_resolution
             scale = min(1.0, w / max(v.intrinsics.width for v in self.memory.views))
-            res = im.imagine_placement(self.memory, world, task, iters=int(self.cfg.imagine_iters), train_scale=scale,
-                                       window=im.WINDOW_MARGIN if self.cfg.imagine_window else None)
+            window = im.WINDOW_MARGIN if self.cfg.imagine_window else None
+            res = im.imagine_placement(self.memory, world, task, iters=int(self.cfg.imagine_iters),
+                                       train_scale=scale, window=window)
         except im.ImaginationError as err:
             report["imagination"] = {"error": str(err)}
             return None

@@ -431,8 +431,8 @@ class OracleTaskRunner:
             # upright: after two free tries, RRT is held to the upright configurations themselves
             keep = self._upright_within(UPRIGHT_PLAN_TILT_RAD) if upright and attempt >= 2 else None
             try:
-                path = self._timed(pl.plan, q0, q_goal, timeout_s=self.plan_timeout_s, seed=attempt, padding_m=pad,
-                                   constraint=keep)
+                path = self._timed(pl.plan, q0, q_goal, timeout_s=self.plan_timeout_s, seed=attempt,
+                                   padding_m=pad, constraint=keep)
             except PlanningFailed as err:
                 errors.append(f"rrt: {err}")
                 continue

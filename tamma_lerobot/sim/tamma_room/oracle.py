@@ -395,14 +395,8 @@ class OracleTaskRunner:
         return lambda q: float((fk(q)[:3, :3] @ R_tcp_obj)[2, 2]) >= c
 
     def _tilt_ok(self, W: np.ndarray, max_tilt_rad: float) -> bool:
-        if self.held is None:
-            return True
-        R_tcp_obj = self.held.T_tcp_obj[:3, :3]
-        for q in W:
-            z = (self.planner.fk(q)[:3, :3] @ R_tcp_obj)[:, 2]
-            if z[2] < math.cos(max_tilt_rad):
-                return False
-        return True
+        upright = self._upright_within(max_tilt_rad)
+        return upright is None or all(upright(q) for q in W)
 
     def _plan_to(self, q0, T_goal=None, q_goal=None, upright: bool = False, speed: float | None = None,
                  what=None, stage="plan"):

@@ -15,7 +15,7 @@ are DAE, which MuJoCo cannot load).
 
 Physics: 500 Hz, implicitfast, Newton solver on constraint islands (one island per touching group: the
 liquid's island no longer slows every object down), elliptic friction cones with impratio 100
-(``IMPRATIO``: friction as stiff as MuJoCo lets it be next to the normal forces; at 10 a duck held
+(``IMPRATIO``: the friction constraints' impedance 100x the normal ones'; at 10 a duck held
 across its round body crept out of the 5 N pads within 35 s standing still), and multiccd so that
 cylinders and boxes rest on several contact points.
 

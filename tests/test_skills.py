@@ -138,16 +138,46 @@ def hand_built_world():
     return WorldModel(objects=objects, tables=tables, base_map=grid)
 
 
-def main(empty_closes: int = 0, grasp_retries: int = 1) -> None:
+class _View:
+    """What the fake robot's wrist camera returns: where the hand was when it was taken."""
+
+    def __init__(self, T_map_tcp):
+        self.T_map_tcp = T_map_tcp
+
+
+def main(empty_closes: int = 0, grasp_retries: int = 1, belief_off_m: float = 0.0, look: bool = True) -> None:
     """Run the pick & place; print what happened and what was imported, as JSON. ``empty_closes``:
-    that many closes of the gripper miss the object."""
-    from tamma_lerobot.policies.tamma.world import perceived_runner
+    that many closes of the gripper miss the object. ``belief_off_m``: the world model believes the
+    cube and the plate that far (along +x) from where they are; a look (``wrist_view`` + the world's
+    ``look``, a perfect one here) finds them where they are."""
+    import copy
+
+    from tamma_lerobot.policies.tamma.world import PerceivedWorld, perceived_runner
     from tamma_lerobot.skills import MobileManipulator, World
 
     model = hand_built_world()
-    robot = FakeMobilePanda(lambda: runner.world.objects())
+    truth = copy.deepcopy(model.objects)
+    for n in ("red_cube", "plate"):
+        T = model.objects[n]["T_map_obj"].copy()
+        T[0, 3] += belief_off_m
+        model.set_pose(n, T)
+    looks = []
+
+    class PerfectLook(PerceivedWorld):
+        def look(self, name, view):
+            assert isinstance(view, _View)
+            looks.append({"name": name, "hand_above_m": float(view.T_map_tcp[2, 3] - 0.75)})
+            moved = float(np.linalg.norm(self.model.objects[name]["T_map_obj"][:3, 3] - truth[name]["T_map_obj"][:3, 3]))
+            self.model.set_pose(name, truth[name]["T_map_obj"])
+            return {"found": True, "moved_mm": 1000 * moved}
+
+    # the fingers close on what is really there (a held object is where the hand holds it)
+    robot = FakeMobilePanda(lambda: {n: (o if runner.held is not None and runner.held.name == n else truth[n])
+                                     for n, o in runner.world.objects().items()})
     robot.empty_closes = empty_closes
-    runner = perceived_runner(robot, model, grasp_retries=grasp_retries)
+    robot.wrist_view = lambda: _View(robot.T_map_tcp())
+    runner = perceived_runner(robot, model, grasp_retries=grasp_retries, look=look)
+    runner.world = PerfectLook(model, robot)
     res = runner.run({"kind": "pick_place", "object": "red_cube", "target": "plate"})
     T = model.objects["red_cube"]["T_map_obj"]
     print(json.dumps({
@@ -155,6 +185,7 @@ def main(empty_closes: int = 0, grasp_retries: int = 1) -> None:
         "cube_xyz": [float(v) for v in T[:3, 3]], "plate_xyz": [float(v) for v in model.objects["plate"]["T_map_obj"][:3, 3]],
         "protocols": [isinstance(robot, MobileManipulator), isinstance(runner.world, World)],
         "odometry_m": robot.odometry_m, "steps": robot.steps, "empty_grasps": res["empty_grasps"],
+        "looks": res["looks"], "seen_from": looks,
         "modules": sorted(m for m in sys.modules if m == "mujoco" or m.startswith(("mujoco.", "tamma_lerobot.sim",
                                                                                      "metaworld", "tamma_lerobot.envs")))}))
 
@@ -189,6 +220,23 @@ def test_a_grasp_that_closes_on_nothing_is_retried_once_with_the_next_grasp():
     assert not rep["success"] and rep["stage"] == "grasp" and "nothing between them" in rep["message"]
     rep = _run_main(2, 1)  # one retry only: two misses end it, naming both grasps tried
     assert rep["stage"] == "grasp" and "2 grasps tried" in rep["message"]
+
+
+def test_a_look_before_the_grasp_and_the_place_finds_what_the_belief_misplaced():
+    """The world model has the cube and the plate 5 cm from where they are: without the look the
+    fingers close on nothing (twice: the retry trusts the same belief); with it the runner looks
+    at the cube from above the table before the grasp and at the plate before the place, the world
+    moves its belief, and the pick & place succeeds with the cube on the real plate."""
+    rep = _run_main(0, 1, 0.05, False)
+    assert not rep["success"] and rep["stage"] == "grasp", rep
+    assert rep["looks"] == []
+    rep = _run_main(0, 1, 0.05, True)
+    assert rep["success"], rep
+    assert [(x["object"], x["why"]) for x in rep["looks"]] == [("red_cube", "grasp"), ("plate", "place")]
+    assert all(abs(x["moved_mm"] - 50.0) < 0.5 for x in rep["looks"])
+    assert all(s["hand_above_m"] > 0.2 for s in rep["seen_from"])  # looked from above the table, not from home
+    cube, plate = np.array(rep["cube_xyz"]), np.array(rep["plate_xyz"])
+    assert np.hypot(*(cube[:2] - plate[:2])) < 0.08 and rep["empty_grasps"] == []
 
 
 def test_ground_truth_and_perceived_worlds_follow_the_same_protocol():

@@ -309,6 +309,13 @@ def test_lerobot_eval_runs_the_tamma_policy_on_perception_only(tmp_path, room_si
         est = refined[rep["task"][key]]
         assert "centre" in est, est
         assert np.linalg.norm(np.asarray(est["centre"]) - gt[gt_name]["centre"]) < 0.02, (key, est)
+    # the closed loop looked at the object before grasping it; with exact poses (no localisation
+    # error in this env) the look finds it where the refined pose said, within the depth noise
+    looks = rep["looks"]
+    assert looks and looks[0]["object"] == rep["task"]["object"] and looks[0]["why"] == "grasp", looks
+    assert rep["looks_summary"]["n"] == len(looks)
+    for x in looks:
+        assert not x["found"] or x["moved_mm"] < 20.0, x
 
 
 def test_perception_stage_resolves_instructions_and_records_a_rerun_view(tmp_path, room_sim, room_scan):

@@ -361,6 +361,7 @@ def fuse_views(
     max_length_m: float = 0.38,
     min_aspect: float = 0.1,
     keep_segmentations: bool = True,
+    station_spread_m: float = 0.0,
 ) -> SceneSemantics:
     """Fuse per-view masks into global instances (module docstring). Views are taken nearest first
     (the median depth of their masks), so the close table views shape the instances before far
@@ -372,7 +373,12 @@ def fuse_views(
     backrest above its seat, a shelf's side) or longer than ``max_length_m`` (the walls of a sink's
     basin; the basket, 30 cm, is the largest object of the catalogue) are dropped.
     ``keep_segmentations=False`` leaves the per-view masks out of the result (a 63-view scan's
-    masks are ~20 MB when pickled; the instance images carry the same labels)."""
+    masks are ~20 MB when pickled; the instance images carry the same labels).
+    ``station_spread_m``: how far apart two scan views taken from different base poses may place
+    one object (see :func:`station_spread_m`; 0: the poses agree). Two confirmed instances of the
+    same category and colour on the same table that no view saw as separate masks, with centres
+    closer than that, are one object seen through two localisation errors, and are joined
+    (:func:`_join_localisation_copies`)."""
     if len(views) != len(segmentations):
         raise ValueError(f"{len(views)} views but {len(segmentations)} segmentations: pass one per view")
     if shape_category is None:
@@ -475,6 +481,9 @@ def fuse_views(
 
     built = [(inst, tr) for tr in tracks if len(tr.views()) >= min_views and (inst := build(tr)) is not None]
     built = _join_arcs(built, views, segmentations, shape_category, geometry_weight, aim_pts, assign)
+    if station_spread_m > 0:
+        built = _join_localisation_copies(built, station_spread_m, views, segmentations, shape_category,
+                                          geometry_weight, aim_pts, assign)
     # seen in too few views: kept apart as tentative, unless it is a second copy of a confirmed
     # instance that one view's depth noise shifted: most of its points on it, or its centre within
     # its footprint (no two objects stand inside each other; in a basket, bowl or on a plate only
@@ -666,6 +675,47 @@ def _join_arcs(built, views, segs, shape_category, geometry_weight, aim_pts, ass
             if joined:
                 break
     return built
+
+
+def station_spread_m(sigma_m: float, sigma_deg: float, lever_m: float = 1.0, quantile: float = 0.95) -> float:
+    """The distance within which two scan views from different base stations place one object, at
+    ``quantile``, for a base localised with an error of ``sigma_m`` per axis and ``sigma_deg`` in yaw
+    (1 sigma, independent per station) at ``lever_m`` from the base (an object on a table in reach).
+    Per axis one view's error is ``s = sqrt(sigma_m^2 + (sigma_rad * lever)^2)``; the difference of
+    two has ``sqrt(2) s`` per axis, and its planar length is Rayleigh distributed, whose
+    ``quantile`` is ``sqrt(2) s sqrt(-2 ln(1 - quantile))``."""
+    if sigma_m < 0 or sigma_deg < 0 or not 0.0 < quantile < 1.0:
+        raise ValueError(f"station_spread_m(sigma_m={sigma_m}, sigma_deg={sigma_deg}, quantile={quantile}): "
+                         "spreads must be >= 0 and the quantile inside (0, 1)")
+    s = math.hypot(sigma_m, math.radians(sigma_deg) * lever_m)
+    return math.sqrt(2.0) * s * math.sqrt(-2.0 * math.log(1.0 - quantile))
+
+
+def _join_localisation_copies(built, spread_m, views, segs, shape_category, geometry_weight, aim_pts,
+                              assign) -> list:
+    """Join confirmed instances that are one object placed twice by the scan's localisation errors:
+    the same category and colour on the same table, centres within ``spread_m``, and no view that has
+    a mask in both (one view seeing two masks sees two objects; a view seeing one object as two
+    fragments joins them before this). Nearest pairs first."""
+    while True:
+        best = None
+        for a in range(len(built)):
+            ia, ta = built[a]
+            for b in range(a + 1, len(built)):
+                ib, tb = built[b]
+                if (ia.category, ia.colour, ia.subscene) != (ib.category, ib.colour, ib.subscene):
+                    continue
+                d = math.dist(ia.centre[:2], ib.centre[:2])
+                if d <= spread_m and not (ta.views() & tb.views()) and (best is None or d < best[0]):
+                    best = (d, a, b)
+        if best is None:
+            return built
+        _, a, b = best
+        (ia, ta), (_, tb) = built[a], built[b]
+        _merge_into(ta, tb, assign)
+        inst = _build_instance(ta, views, segs, shape_category, geometry_weight, aim_pts)
+        built[a] = (inst if inst is not None else ia, ta)
+        built.pop(b)
 
 
 def build_semantics(views, segmenter=None, completer=None, **fuse_kwargs) -> SceneSemantics:

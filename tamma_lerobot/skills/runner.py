@@ -41,6 +41,7 @@ from tamma_lerobot.planning.navigation import (
     simplify_path,
 )
 from tamma_lerobot.robots.mobile_panda import assets, geometry
+from tamma_lerobot.robots.mobile_panda.wrist_camera import cam_to_tcp_target, look_poses
 from tamma_lerobot.vocabulary import LONG_TASK, POUR_SUCCESS_ML, SMALL_CATEGORIES, TASK_KINDS, Task
 
 from .grasping import grasp_candidates
@@ -92,7 +93,7 @@ class TaskRunner:
     def __init__(self, robot: MobileManipulator, world: World, planner: PandaPlanner | None = None, *,
                  standoffs_m=(0.55, 0.65, 0.75, 0.85), carry_max_lin_mps: float = 0.5, max_grasps: int = 4,
                  plan_timeout_s: float = 4.0, scene_radius_m: float = 1.4, max_base_candidates: int = 8,
-                 verbose: bool = False, log_name: str = "runner", grasp_retries: int = 1):
+                 verbose: bool = False, log_name: str = "runner", grasp_retries: int = 1, look: bool = True):
         self.robot = robot
         self.world = world
         self.planner = planner if planner is not None else PandaPlanner()
@@ -108,6 +109,8 @@ class TaskRunner:
         self.stats = RunStats()
         self.grasp_retries = int(grasp_retries)  # grasps that closed on nothing, tried again with the next
         self.grasp_log: list[dict] = []  # the grasps that closed on nothing
+        self.look = bool(look)  # the closed-loop wrist look before a grasp, a place and a pour
+        self.look_log: list[dict] = []  # every look (all tasks): what it looked at, why, how far it moved the pose
         self.events: list[tuple[float, str, str]] = []
 
     # ---- the world (where things are) -----------------------------------------------------------
@@ -305,6 +308,60 @@ class TaskRunner:
             self._log(stage, f"{what}: nothing plannable from the pose reached, trying another")
         raise SkillFailure(stage, what, f"{message} from the base poses reached")
 
+    # ---- closed loop: look before acting ---------------------------------------------------------
+    def _look(self, name: str, why: str, detailed=()) -> bool:
+        """Aim the wrist camera at ``name`` from where the base stands (``wrist_camera.look_poses``,
+        the first viewpoint the arm reaches), take a view and let the world update its pose from it
+        (``World.look``). Returns whether the pose moved. The planner's scene is left as the skill's
+        solutions saw it (``detailed``: a container's real geoms). Each look goes into ``look_log``. A robot
+        without ``wrist_view()`` or a world without ``look()`` (the simulator's ground truth knows
+        where things are) skips it."""
+        look, view = getattr(self.world, "look", None), getattr(self.robot, "wrist_view", None)
+        if not self.look or look is None or view is None or name not in self.objects() or view() is None:
+            return False  # (a robot whose observation carries no wrist depth has no view to look with)
+        o = self.objects()[name]
+        T_before = np.asarray(o["T_map_obj"], float).copy()
+        base = self.robot.base_pose()
+        upright = self.held is not None and self._has_liquid(self.held.name)
+        self._mirror(detailed=detailed)
+        entry = {"object": name, "why": why, "t_s": round(self.robot.time_s, 1)}
+        errors = []
+        for T_map_cam in look_poses(o["centre"], base):
+            T_goal = cam_to_tcp_target(T_map_cam, base)
+            try:
+                traj = self._plan_to(self.robot.arm_q(), T_goal=T_goal, upright=upright, speed=0.25, what=name,
+                                     stage="look")
+            except SkillFailure as err:
+                errors.append(err.reason)
+                continue
+            held = (self.held.name,) if self.held is not None else ()
+            self._execute(traj, allowed=held)
+            self._step(2)  # a frame taken after the arm has stopped
+            res = look(name, view())
+            entry.update(res or {"found": False, "why_not": "the world cannot look"})
+            break
+        else:
+            entry.update(found=False, why_not="no reachable viewpoint: " + (errors[0] if errors else "none"))
+        moved = bool(entry.get("found")) and entry.get("moved_mm", 0.0) > 0.0
+        self.look_log.append(entry)
+        self._log("look", f"{name} ({why}): " + (f"moved {entry['moved_mm']:.0f} mm" if moved
+                                                  else entry.get("why_not", "where it was believed")))
+        if moved:
+            ov = self.placement_override
+            if ov is not None and ov.get("target") == name:  # the imagined placement moves with its target
+                T_after = np.asarray(self.objects()[name]["T_map_obj"], float)
+                ov["T_map_obj"] = T_after @ np.linalg.solve(T_before, np.asarray(ov["T_map_obj"], float))
+        return moved
+
+    def _solve_again(self, point, solve, n: int, what: str, stage: str, message: str):
+        """After a look moved the pose: the arm solutions from where the base stands, or, when none is
+        left, drive again (``_reach``)."""
+        sols = solve(None, n)
+        if sols:
+            return sols
+        self._log(stage, f"{what}: nothing plannable from here after the look, driving again")
+        return self._reach(point, solve, n, what, stage, message)
+
     # ---- the planner's mirror of the scene ---------------------------------------------------------
     def _T_arm_map(self, base_pose=None) -> np.ndarray:
         return np.linalg.inv(geometry.T_map_arm(self.robot.base_pose() if base_pose is None else base_pose))
@@ -490,8 +547,12 @@ class TaskRunner:
             raise SkillFailure("pick", name, f"no such object (have {sorted(objs)})")
         o = objs[name]
         self._home(name)
-        ranked = self._reach(o["centre"], lambda p, n: self._rank(name, p, n, purpose), self.max_grasps, name,
-                             "grasp_plan", "no reachable, collision-free grasp")
+        solve = lambda p, n: self._rank(name, p, n, purpose)  # noqa: E731
+        ranked = self._reach(o["centre"], solve, self.max_grasps, name, "grasp_plan",
+                             "no reachable, collision-free grasp")
+        if self._look(name, "grasp"):
+            ranked = self._solve_again(self.objects()[name]["centre"], solve, self.max_grasps, name, "grasp_plan",
+                                       "no reachable, collision-free grasp")
         pl = self.planner
         tried: list[str] = []
         for attempt in range(1 + self.grasp_retries):
@@ -770,6 +831,10 @@ class TaskRunner:
         pl = self.planner
         sols = self._reach(point, lambda p, n: self._place_solutions(goals, p, n, detailed), 6, name,
                            "place_plan", "no reachable placement")
+        if (on or inside) and self._look(on or inside, "place", detailed):  # the support or the container
+            goals, point, touch = self._place_goals(name, on, inside, at, table)
+            sols = self._solve_again(point, lambda p, n: self._place_solutions(goals, p, n, detailed), 6, name,
+                                     "place_plan", "no reachable placement")
         upright = self._has_liquid(name)
         errors, plan = [], None
         touch_all = list(touch) + ([n for n in pl.objects() if inside and n.startswith(inside + "/")])
@@ -933,8 +998,11 @@ class TaskRunner:
         if self.spec(bottle).interior is None or self.spec(cup).interior is None:
             raise SkillFailure("pour", bottle, f"{bottle!r} and {cup!r} must both be containers")
         self.pick(bottle, purpose="pour")
-        plans = self._reach(objs[cup]["centre"], lambda p, n: self._pour_plans(cup, p, n, tilt_deg), 3,
-                            bottle, "pour", "no reachable pouring sequence over the cup")
+        solve = lambda p, n: self._pour_plans(cup, p, n, tilt_deg)  # noqa: E731
+        plans = self._reach(objs[cup]["centre"], solve, 3, bottle, "pour", "no reachable pouring sequence over the cup")
+        if self._look(cup, "pour"):
+            plans = self._solve_again(self.objects()[cup]["centre"], solve, 3, bottle, "pour",
+                                      "no reachable pouring sequence over the cup")
         errors, chosen = [], None
         for _, W_up, W_pour in plans:
             try:
@@ -1056,6 +1124,7 @@ class TaskRunner:
         kind = task.get("kind")
         t0, w0 = self.robot.time_s, time.perf_counter()
         self.events.clear()
+        k_look = len(self.look_log)
         out = {"task": dict(task), "kind": kind, "success": False, "stage": None, "message": ""}
         try:
             out.update(self._dispatch(task))
@@ -1074,4 +1143,5 @@ class TaskRunner:
         out["wall_s"] = time.perf_counter() - w0
         out["max_track_err_rad"] = self.stats.max_track_err_rad
         out["empty_grasps"] = list(self.grasp_log)  # verified empty, each followed by one retry at most
+        out["looks"] = self.look_log[k_look:]  # this task's closed-loop looks: object, why, found, moved_mm
         return out

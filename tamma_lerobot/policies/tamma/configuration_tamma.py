@@ -61,6 +61,16 @@ class TammaConfig(PreTrainedConfig):
             train split's typical instance of the category, fitted to the estimated size: category
             knowledge only) or "catalogue" (the simulated room's own shape nearest in size, an upper
             bound; the published table's setting).
+        look: the closed loop: before the final approach of a grasp, and before a place on or into
+            an object or a pour, the wrist camera looks at that object from where the base stands and
+            its position is updated from the view (``perception.relook``); the episode report lists
+            every look (``looks``) and how far it moved the pose. Off for ``world="oracle"``.
+        base_sigma_m, base_sigma_deg: the base's localisation accuracy (1 sigma per axis and in yaw;
+            a Hermes-class lidar SLAM base: a few cm and 1-2 deg, see ``robots/mobile_panda``). They
+            bound how far apart the scan's stations may place one object
+            (``semantics.station_spread_m``): same-looking instances never seen apart and closer than
+            that are fused into one, and a look searches that far around the belief. 0 and 0: the
+            poses are taken as exact.
         concurrent: drive towards the coarse target while the subscene is refined (paper); False
             refines first, then drives (the sequential baseline).
         train_resolution: (width, height) at which the scene memory renders for optimisation.
@@ -87,6 +97,9 @@ class TammaConfig(PreTrainedConfig):
     imagine_iters: int = 150
     imagine_window: bool = True
     templates: str = "catalogue"
+    look: bool = True
+    base_sigma_m: float = 0.025
+    base_sigma_deg: float = 1.2
     concurrent: bool = True
     train_resolution: tuple[int, int] = (160, 120)
     cache_dir: str = "~/.cache/tamma_lerobot/scene_memory"
@@ -116,6 +129,9 @@ class TammaConfig(PreTrainedConfig):
             raise ValueError(f"policy.templates={self.templates!r}: use one of {TEMPLATE_SOURCES}")
         if self.refine_iters < 0 or self.imagine_iters < 0:
             raise ValueError("policy.refine_iters and policy.imagine_iters must be >= 0")
+        if not (self.base_sigma_m >= 0 and self.base_sigma_deg >= 0):
+            raise ValueError(f"policy.base_sigma_m={self.base_sigma_m} and policy.base_sigma_deg={self.base_sigma_deg} "
+                             "must be >= 0 (the base's localisation accuracy, 1 sigma)")
         if self.fine_max_shift_m < 0 or not 0.0 <= self.fine_min_score <= 1.0:
             raise ValueError(f"policy.fine_max_shift_m={self.fine_max_shift_m} must be >= 0 and "
                              f"policy.fine_min_score={self.fine_min_score} within [0, 1]")
@@ -132,6 +148,14 @@ class TammaConfig(PreTrainedConfig):
 
     def get_scheduler_preset(self):
         return None
+
+    @property
+    def station_spread_m(self) -> float:
+        """How far apart two scan stations may place one object (``semantics.station_spread_m`` of
+        ``base_sigma_m`` and ``base_sigma_deg``)."""
+        from tamma_lerobot.perception.semantics import station_spread_m
+
+        return station_spread_m(self.base_sigma_m, self.base_sigma_deg)
 
     @property
     def observation_delta_indices(self) -> None:

@@ -189,8 +189,10 @@ class Perception:
         self.views = validate_views(list(views))
         cache = Path(self.cfg.cache_dir).expanduser()
         cache.mkdir(parents=True, exist_ok=True)
+        spread = float(self.cfg.station_spread_m)
         key = views_key(self.views, None, {"segmenter": self.cfg.segmenter, "weights": self.cfg.segmenter_weights,
-                                           "completion": self.cfg.depth_completion, "version": SEMANTICS_VERSION})
+                                           "completion": self.cfg.depth_completion, "version": SEMANTICS_VERSION,
+                                           **({"station_spread_m": round(spread, 4)} if spread > 0 else {})})
         # .npz (arrays + JSON); an older cache's semantics_<key>.pkl is never read
         sem_path = cache / f"semantics_{key[:20]}.npz"
         self.semantics = load_semantics(sem_path) if sem_path.exists() else None
@@ -202,7 +204,8 @@ class Perception:
             # only a shape-aware completer can give a glass object its depth back (a hole fill would
             # put the table there)
             hole_completer = self._completer() if self.cfg.depth_completion in ("shape_prior", "diffusion") else None
-            self.semantics = build_semantics(self.views, seg, completer=hole_completer, keep_segmentations=False)
+            self.semantics = build_semantics(self.views, seg, completer=hole_completer, keep_segmentations=False,
+                                             station_spread_m=spread)
             save_semantics(sem_path, self.semantics)
             self.report["semantics_cached"] = False
         self.report["depth_hole_fills"] = len(getattr(self.semantics, "depth_fills", []))

@@ -64,6 +64,16 @@ class Timer:
         self.marks.setdefault(name, time.perf_counter() - self.t0)
 
 
+def look_summary(looks: list[dict]) -> dict:
+    """How often the closed-loop look fired and by how much it moved the poses: ``n`` looks,
+    ``found`` (the object was found in the view), ``moved`` (its pose was updated), the median and
+    largest move (mm)."""
+    moved = [float(x["moved_mm"]) for x in looks if x.get("found") and "moved_mm" in x]
+    return {"n": len(looks), "found": sum(bool(x.get("found")) for x in looks), "moved": len(moved),
+            "median_mm": round(float(np.median(moved)), 1) if moved else None,
+            "max_mm": round(max(moved), 1) if moved else None}
+
+
 def make_episode_job(cfg, instruction: str, publish):
     def job(robot):
         report = {"instruction": instruction, "world": cfg.world, "success": False, "stage": None, "message": ""}
@@ -81,7 +91,11 @@ def make_episode_job(cfg, instruction: str, publish):
             rep["wall_s"] = round(time.perf_counter() - timer.t0, 3)
             rep["sim_s"] = round(robot.time_s, 2)
             if live.get("runner") is not None:
-                rep["timings_s"]["planning"] = round(live["runner"].stats.plan_wall_s, 3)
+                r = live["runner"]
+                rep["timings_s"]["planning"] = round(r.stats.plan_wall_s, 3)
+                rep["looks"] = list(r.look_log)  # the closed loop so far: every look and what it moved
+                rep["empty_grasps"] = list(r.grasp_log)
+                rep["looks_summary"] = look_summary(r.look_log)
             return rep
 
         def snapshot(runner_=None):
@@ -92,8 +106,7 @@ def make_episode_job(cfg, instruction: str, publish):
         rigs.publish(cfg.rig, "policy_report_now", now)
         try:
             out, runner = _episode(cfg, instruction, robot, timer, report)
-            report.update({k: v for k, v in out.items() if k in ("success", "stage", "message", "liquid_ml", "steps",
-                                                                 "empty_grasps")})
+            report.update({k: v for k, v in out.items() if k in ("success", "stage", "message", "liquid_ml", "steps")})
         except TaskAborted as err:
             report.update(stage="abort", message=str(err))
         finally:
@@ -130,7 +143,9 @@ def _episode(cfg, instruction: str, robot, timer: Timer, report: dict):
     report["task"] = task
     steps = task["steps"] if task["kind"] == "long" else [task]
     pour_source = next((st["object"] for st in steps if st["kind"] == "pour"), None)
-    runner = perceived_runner(robot, world, pour_source=pour_source, verbose=cfg.verbose)
+    runner = perceived_runner(robot, world, pour_source=pour_source, verbose=cfg.verbose,
+                              look=cfg.look and cfg.world != "oracle", look_radius_m=cfg.station_spread_m,
+                              look_min_score=cfg.fine_min_score)
     results = []
     for k, step in enumerate(steps):
         if perceive is not None:

@@ -15,7 +15,11 @@ simulator:
   (the table's or the other object's top, the container's floor), where the hand let go. Whether
   something is still held is read from the gripper opening (the fingers did not close fully), not
   from ground truth;
-- liquid: the object of a pour holds liquid until it has been poured; then the target holds it.
+- liquid: the object of a pour holds liquid until it has been poured; then the target holds it;
+- a look (``look``, the runner's closed loop before a grasp, a place and a pour): the object is
+  found again in one wrist view (``perception.relook.locate_in_view``) within ``look_radius_m`` of
+  where it is believed, and its position moves to where the view puts it (its height, yaw and size
+  stay those of the scan, which saw it from every side).
 """
 
 from __future__ import annotations
@@ -126,9 +130,11 @@ class PerceivedWorld:
     runner commands (for where the hand is and how far the fingers are open); ``pour_source`` is
     believed to hold 300 ml until it has been poured."""
 
-    def __init__(self, model: WorldModel, robot, pour_source: str | None = None):
+    def __init__(self, model: WorldModel, robot, pour_source: str | None = None, look_radius_m: float = 0.11,
+                 look_min_score: float = 0.6):
         self.model = model
         self.robot = robot
+        self.look_radius_m, self.look_min_score = float(look_radius_m), float(look_min_score)
         self._held: tuple[str, np.ndarray] | None = None  # name, T_tcp_obj
         if pour_source is not None:
             model.liquid.setdefault(pour_source, 300.0)
@@ -168,6 +174,38 @@ class PerceivedWorld:
 
     def liquid_ml(self, name: str) -> float:
         return float(self.model.liquid.get(name, 0.0))
+
+    # ---- closed loop --------------------------------------------------------------------------------
+    def look(self, name: str, view) -> dict:
+        """Find ``name`` in the wrist ``view`` and move its believed position there (module
+        docstring). Returns what the look found: ``found``, ``moved_mm`` (xy), ``score``, ``n_points``,
+        the region's colour, or ``why_not``. A fit poorer than ``look_min_score`` or a shift beyond
+        ``look_radius_m`` leaves the belief as it was."""
+        from tamma_lerobot.perception.pose import PoseError
+        from tamma_lerobot.perception.relook import locate_in_view
+
+        o = self.model.objects.get(name)
+        if o is None or view is None:
+            return {"found": False, "why_not": "no wrist view" if view is None else "not in the world model"}
+        if self._held is not None and self._held[0] == name:
+            return {"found": False, "why_not": "it is in the hand"}
+        T = np.asarray(o["T_map_obj"], float)
+        try:
+            est, seen = locate_in_view(view, o["category"], o.get("colour"), o["centre"], o["size"],
+                                       float(T[2, 3]), self.look_radius_m)
+        except PoseError as err:
+            return {"found": False, "why_not": str(err)}
+        shift = np.asarray(est.T_map_obj, float)[:2, 3] - T[:2, 3]
+        out = {"score": round(float(est.score), 3), "n_points": int(est.n_points), **seen,
+               "shift_mm": round(1000 * float(np.hypot(*shift)), 1)}
+        if est.score < self.look_min_score:
+            return {**out, "found": False, "why_not": f"fit {est.score:.2f} < {self.look_min_score}"}
+        if float(np.hypot(*shift)) > self.look_radius_m:
+            return {**out, "found": False, "why_not": f"{out['shift_mm']:.0f} mm from the belief"}
+        T_new = T.copy()
+        T_new[:2, 3] += shift
+        self.model.set_pose(name, T_new)
+        return {**out, "found": True, "moved_mm": out["shift_mm"]}
 
     # ---- handling --------------------------------------------------------------------------------
     def on_grasp(self, name: str, T_tcp_obj: np.ndarray) -> np.ndarray:
@@ -220,7 +258,8 @@ def perceived_runner(robot, model: WorldModel, planner=None, pour_source: str | 
     """The task runner on what the robot believes: ``TaskRunner(robot, PerceivedWorld(model, robot))``.
     ``kw`` are ``TaskRunner``'s options."""
     kw.setdefault("log_name", "tamma")
-    return TaskRunner(robot, PerceivedWorld(model, robot, pour_source), planner, **kw)
+    look = {k: kw.pop(k) for k in ("look_radius_m", "look_min_score") if k in kw}
+    return TaskRunner(robot, PerceivedWorld(model, robot, pour_source, **look), planner, **kw)
 
 def _geom_shape(g, T_map_obj) -> dict | None:
     T = np.eye(4)

@@ -18,6 +18,8 @@ import numpy as np
 
 from tamma_lerobot.robots.mobile_panda import geometry
 from tamma_lerobot.robots.mobile_panda.assets import READY_Q
+from tamma_lerobot.robots.mobile_panda.wrist_camera import T_hand_tcp as _T_hand_tcp
+from tamma_lerobot.robots.mobile_panda.wrist_camera import cam_to_tcp_target, look_at  # noqa: F401 - re-exported
 
 
 class ScanPlanningError(RuntimeError):
@@ -48,38 +50,6 @@ class ScanView:
     base_pose: tuple[float, float, float]
     q: np.ndarray
     T_map_cam: np.ndarray
-
-
-def look_at(cam_pos, aim) -> np.ndarray:
-    """Camera pose (OpenCV axes: z forward, x right, y down) at ``cam_pos`` looking at ``aim``."""
-    cam_pos, aim = np.asarray(cam_pos, float), np.asarray(aim, float)
-    z = aim - cam_pos
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    if np.linalg.norm(x) < 1e-6:  # looking straight down: any right vector
-        x = np.array([0.0, -1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, z])
-    T[:3, 3] = cam_pos
-    return T
-
-
-def _T_hand_tcp() -> np.ndarray:
-    from tamma_lerobot.robots.mobile_panda.kinematics import PandaKinematics
-
-    k = PandaKinematics()
-    q = np.asarray(READY_Q)
-    return np.linalg.inv(k.T_arm(q, "panda_hand")) @ k.T_arm(q, "panda_hand_tcp")
-
-
-def cam_to_tcp_target(T_map_cam: np.ndarray, base_pose, T_hand_cam: np.ndarray = geometry.T_HAND_CAM,
-                      T_hand_tcp: np.ndarray | None = None) -> np.ndarray:
-    """The TCP pose in the arm frame that puts the wrist camera at ``T_map_cam``."""
-    T_hand_tcp = _T_hand_tcp() if T_hand_tcp is None else T_hand_tcp
-    T_arm_cam = np.linalg.inv(geometry.T_map_arm(base_pose)) @ T_map_cam
-    return T_arm_cam @ np.linalg.inv(T_hand_cam) @ T_hand_tcp
 
 
 def find_stations(grid, target: ScanTarget, n_stations: int = 5, n_rays: int = 48, margin_m: float = 0.12,

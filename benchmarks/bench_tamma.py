@@ -317,12 +317,14 @@ def main() -> None:
     ap.add_argument("--rerun", default=None, metavar="SEEDS",
                     help="run only these rooms again (e.g. 106 or 103,106) and replace their lines in the committed "
                          "episodes of each task/variant; the other rooms' lines stay as they were")
+    ap.add_argument("--tag", default=None, help="a name for this run's setting: its episode lines go to "
+                    "benchmarks/results/bench_tamma_<setting>_<tag>/ and docs/benchmarks.md is left alone")
     ap.add_argument("--no-doc", action="store_true")
     ap.add_argument("--table-only", action="store_true", help="tabulate the runs already in --out, run nothing")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_tamma"))
     a = ap.parse_args()
     extra = ((["pose_error"] if a.pose_error else []) + (["appearance"] if a.appearance_noise else []) + ([f"families_{a.split}"] if a.objects == "families" else [])
-             + ([f"templates_{a.templates}"] if a.templates != "catalogue" else []))
+             + ([f"templates_{a.templates}"] if a.templates != "catalogue" else []) + ([a.tag] if a.tag else []))
     if extra:  # a variant of the setting: its own results folder, never the published table's rows
         global RESULTS
         RESULTS = RESULTS.with_name("bench_tamma_" + "_".join(extra))

@@ -59,7 +59,7 @@ class FakeCamera:
         return np.zeros((48, 64, 3), np.uint8)
 
     def read_latest_depth(self):
-        return np.zeros((48, 64, 1), np.uint16)
+        return np.full((48, 64, 1), 812, np.uint16)  # 0.812 m everywhere
 
 
 class FakeBackend(MobileBackend):
@@ -441,6 +441,15 @@ def test_the_robot_is_a_mobile_manipulator_for_the_task_runner():
         m.set_arm_target(m.arm_q())
         m.step()
         assert m.is_stable()
+        # the closed loop's look: one wrist frame, depth in metres, posed where the observation says
+        f = m.wrist_view()
+        obs = robot.get_observation()
+        assert f.rgb.shape == (48, 64, 3) and f.depth.shape == (48, 64) and f.depth.dtype == np.float32
+        assert np.allclose(f.depth, 0.812)
+        assert f.intrinsics.width == 64 and f.intrinsics.fx == pytest.approx(geometry.camera_intrinsics(64, 48)["fx"])
+        from tamma_lerobot.robots.mobile_panda.kinematics import pose7_to_matrix
+
+        assert np.allclose(f.T_map_cam, pose7_to_matrix([obs[k] for k in robot._cam_pose_names]))
         backend.fail_read_after = backend.reads
         stops = backend.stops
         with pytest.raises(MobilePandaFault, match="FCI connection lost"):

@@ -391,3 +391,83 @@ def test_a_one_view_copy_of_a_confirmed_object_is_not_kept_but_an_object_in_a_ba
     assert _copy_of(brown, far_t(1.08), basket, basket_t, 0.015, 0.3)
     # most of its points on the confirmed object's: a copy wherever its centre came out
     assert _copy_of(apart, track([0.0, 0.0, 0.75], 0.015), cube, cube_t, 0.015, 0.3)
+
+
+def _station_errors(views, rng, sigma_m=0.025, sigma_deg=1.2):
+    """Copies of ``views`` whose camera poses carry one planar localisation error per base station
+    (the scan's views from one base pose share it), as a SLAM base gives them."""
+    import copy
+    import math
+
+    from tamma_lerobot.geometry.transforms import se2_to_T
+
+    errs, out = {}, []
+    for v in views:
+        key = tuple(np.round(v.meta.get("base_pose", (0.0, 0.0, 0.0)), 3))
+        if key not in errs:
+            e = rng.normal(0.0, 1.0, 3) * [sigma_m, sigma_m, math.radians(sigma_deg)]
+            bx, by = key[0], key[1]  # turn about the base, then shift
+            errs[key] = se2_to_T(bx + e[0], by + e[1], e[2]) @ np.linalg.inv(se2_to_T(bx, by, 0.0))
+        w = copy.copy(v)
+        w.T_map_cam = errs[key] @ np.asarray(v.T_map_cam, float)
+        out.append(w)
+    return out, len(errs)
+
+
+def test_one_object_placed_twice_by_the_stations_localisation_errors_is_fused_once(room):
+    """Scan stations whose poses disagree by a Hermes-class base's errors place one object in two
+    spots a few cm apart, as two instances of one colour and category. Fusion with the spread those
+    errors allow (``station_spread_m``) joins them; on exact poses it changes nothing."""
+    from tamma_lerobot.perception.semantics import station_spread_m
+
+    views, segs = room["views"], room["segs"]
+    spread = station_spread_m(0.025, 1.2)
+    exact = fuse_views(views, segs, station_spread_m=spread)
+    assert sorted(i.label() for i in exact.instances) == sorted(i.label() for i in room["scene"].instances)
+
+    def copies(scene) -> int:
+        labels = [(i.category, i.colour, i.subscene) for i in scene.instances]
+        return len(labels) - len(set(labels))
+
+    base = copies(room["scene"])  # same-looking objects the room really holds twice
+    before, after, n_st = [], [], 0
+    for seed in range(3):
+        noisy, n_st = _station_errors(views, np.random.default_rng(seed))
+        before.append(copies(fuse_views(noisy, segs)) - base)
+        after.append(copies(fuse_views(noisy, segs, station_spread_m=spread)) - base)
+    assert n_st >= 4
+    assert sum(before) >= 5, before  # the errors do make copies (1, 3 and 3 pairs on these seeds)
+    # joined where no view saw two: at most half of them remain (0, 1 and 2 measured), never more
+    assert all(a <= b for a, b in zip(after, before, strict=True)) and sum(after) <= sum(before) / 2, (before, after)
+
+
+def test_registering_the_stations_by_their_objects_undoes_their_localisation_errors(room):
+    """``perception.register``: each station's planar error estimated from the objects the stations
+    share brings their disagreement from centimetres to millimetres, fusion then finds each object
+    once, and on exact poses nothing is corrected."""
+    import copy
+
+    from tamma_lerobot.perception.register import apply_corrections, register_stations
+    from tamma_lerobot.perception.semantics import station_spread_m
+
+    views, segs = room["views"], room["segs"]
+    spread = station_spread_m(0.025, 1.2)
+    corr, rep = register_stations(views, segs, spread, 0.025, 1.2)
+    assert corr == {} and "already agree" in rep["skipped"] and rep["median_before_mm"] < 5.0, rep
+    labels = lambda s: [(i.category, i.colour, i.subscene) for i in s.instances]  # noqa: E731
+    for seed in range(2):
+        noisy, _ = _station_errors(views, np.random.default_rng(seed))
+        corr, rep = register_stations(noisy, segs, spread, 0.025, 1.2)
+        assert rep["median_before_mm"] > 30.0 and rep["median_after_mm"] < 5.0, rep
+        fixed = [copy.copy(v) for v in noisy]
+        assert apply_corrections(fixed, corr) == sum(1 for v in views if v.subscene != "room")
+        # each station's camera moved back towards its true pose (up to one shift of the whole table)
+        for sub in {v.subscene for v in views if v.subscene != "room"}:
+            idx = [i for i, v in enumerate(views) if v.subscene == sub]
+            d0 = np.array([noisy[i].T_map_cam[:2, 3] - views[i].T_map_cam[:2, 3] for i in idx])
+            d1 = np.array([fixed[i].T_map_cam[:2, 3] - views[i].T_map_cam[:2, 3] for i in idx])
+            spread0 = np.linalg.norm(d0 - d0.mean(0), axis=1).mean()
+            spread1 = np.linalg.norm(d1 - d1.mean(0), axis=1).mean()
+            assert spread1 < 0.5 * spread0, (sub, spread0, spread1)
+        sem = fuse_views(fixed, segs, station_spread_m=spread)
+        assert len(labels(sem)) - len(set(labels(sem))) == len(labels(room["scene"])) - len(set(labels(room["scene"])))

@@ -441,6 +441,8 @@ def test_semantics_cache_round_trips_every_field(tmp_path):
                    "room": {"centre": None, "n_views": 0}},
         depth_fills=[(1, np.array([3, 7], np.int32), np.array([0.5, 0.6], np.float32))],
         tentative=[inst(2, True)],
+        registration={"stations": 3, "median_before_mm": 48.7, "skipped": "x",
+                      "corrections_T": [[[1000, -200, 393], np.eye(4).tolist()]]},
     )
     path = save_semantics(tmp_path / "semantics.npz", sem)
     _assert_same_semantics(load_semantics(path), sem)

@@ -159,6 +159,8 @@ CATEGORY_SYNONYMS: dict[str, tuple[tuple[str, ...], str | None]] = {
     "car": (("toy",), "car"),
     "toy car": (("toy",), "car"),
     "vehicle": (("toy",), "car"),
+    "robot": (("toy",), "robot"),
+    "toy robot": (("toy",), "robot"),
     "container": (CONTAINERS, None),
     "receptacle": (RECEPTACLES, None),
     "vessel": (CONTAINERS, None),

@@ -128,7 +128,10 @@ class SceneSemantics:
     confirmed matches); their ids follow the instances' and they are labelled in
     ``instance_images`` too. ``depth_fills``: the depth
     that completion wrote into the views' depth-hole masks before fusion, ``(view index, flat pixel
-    indices, metres)`` (:func:`apply_depth_fills` puts it back into views loaded again)."""
+    indices, metres)`` (:func:`apply_depth_fills` puts it back into views loaded again).
+    ``registration``: what registering the scan's stations found (``perception.register``: the
+    report, and ``corrections`` as ``[station key, 4x4]`` pairs that :func:`apply_registration`
+    puts back into views loaded again); empty when the views were fused as given."""
 
     instances: list[ObjectInstance]
     instance_images: list[np.ndarray]
@@ -136,6 +139,7 @@ class SceneSemantics:
     subscenes: dict[str, dict]
     depth_fills: list = field(default_factory=list)
     tentative: list[ObjectInstance] = field(default_factory=list)
+    registration: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.instances)
@@ -718,20 +722,41 @@ def _join_localisation_copies(built, spread_m, views, segs, shape_category, geom
         built.pop(b)
 
 
-def build_semantics(views, segmenter=None, completer=None, **fuse_kwargs) -> SceneSemantics:
+def build_semantics(views, segmenter=None, completer=None, base_sigma=None, **fuse_kwargs) -> SceneSemantics:
     """Segment every view (``segmenter``: a ``Segmenter``, a backend name, or None for the classical
     one), complete the depth of objects the camera did not see (``completer``: a depth completer,
-    see :func:`complete_depth_holes`; None: they stay without depth and fusion drops them) and fuse
-    the masks (``fuse_views``)."""
+    see :func:`complete_depth_holes`; None: they stay without depth and fusion drops them), register
+    the scan's base stations to one another when ``base_sigma`` = (m, deg) gives the base's
+    localisation accuracy (``perception.register``: the views' ``T_map_cam`` are corrected in place)
+    and fuse the masks (``fuse_views``)."""
     from tamma_lerobot.perception.segmentation.factory import get_segmenter
 
     if segmenter is None or isinstance(segmenter, str):
         segmenter = get_segmenter(segmenter or "classical")
     segs = segmenter.segment_views(views)
     fills = complete_depth_holes(views, segs, completer) if completer is not None else []
+    registration: dict = {}
+    if base_sigma is not None and (base_sigma[0] > 0 or base_sigma[1] > 0):
+        from tamma_lerobot.perception.register import apply_corrections, register_stations
+
+        spread = station_spread_m(*base_sigma)
+        corr, registration = register_stations(views, segs, spread, *base_sigma)
+        registration["views_moved"] = apply_corrections(views, corr)
+        registration["corrections_T"] = [[list(k), np.asarray(T).tolist()] for k, T in corr.items()]
+        fuse_kwargs.setdefault("station_spread_m", spread)
     sem = fuse_views(views, segs, **fuse_kwargs)
     sem.depth_fills = fills
+    sem.registration = registration
     return sem
+
+
+def apply_registration(views, registration: dict) -> int:
+    """Put the station corrections a :class:`SceneSemantics` recorded back into freshly loaded
+    ``views`` (their camera poses as recorded); returns how many views moved."""
+    from tamma_lerobot.perception.register import apply_corrections
+
+    corr = {tuple(k): np.asarray(T, float) for k, T in (registration or {}).get("corrections_T", [])}
+    return apply_corrections(views, corr) if corr else 0
 
 
 def complete_depth_holes(views, segmentations, completer, min_iou: float = 0.6) -> list:

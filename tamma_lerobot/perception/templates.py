@@ -7,13 +7,14 @@ frame of the simulator: origin at the centre of the bottom face, z up. From it c
 ray casting) and a point set with outward normals sampled uniformly by area (for ICP), points inside
 another part of the same shape removed.
 
-Honesty note: the parametric dimensions are the *default dimensions of the simulator's catalogue*
-(``tamma_lerobot/sim/tamma_room/objects.py``: a cup of radius 3.6 cm and height 9 cm, a mug of radius
-4 cm with a 3 cm handle, ...); for the cube the template edge is the mean of the catalogue's two edges
-(4.75 cm) and for ``toy`` a generic box between the duck and the toy car. On the simulator the shape is
-therefore nearly exact (the simulated walls are 12-20 flat facets, the templates are smooth). A real
-deployment would use category-mean CAD models (e.g. from ShapeNet / NOCS categories). The size of an
-observed object is *estimated* (a scale fitted by ICP, see ``pose.py``), never copied from here.
+Where the dimensions come from: each category's typical *train-split* instance of the object
+families (``objects.family_templates.TRAIN_MEANS``, shipped as package data: every parameter at the
+middle of its train band), never the simulator's catalogue and never a test instance. A cup is
+tapered as the family's are; ``toy`` has no shape common to its kinds (duck, car, robot) and is a
+box of their mean extents. The shape is a category mean: a test instance differs in its proportions
+(a bottle's shoulder and neck, a mug's handle), and the size of an observed object is *estimated*
+(a scale fitted by ICP, see ``pose.py``), never copied from here. A real deployment would use
+category-mean CAD models (e.g. from ShapeNet / NOCS categories) in the same place.
 
 Symmetry about the object's z axis (``Symmetry``): continuous for cup, bottle, plate and bowl;
 4-fold (90 deg) for the cube; 2-fold (180 deg) for pot, basket, sponge and the generic toy box; none
@@ -237,53 +238,51 @@ def _dish_profile(r_base: float, r_rim: float, h: float, base: float, t: float) 
 
 
 def _parts(category: str) -> tuple[tuple, str]:
-    """Parts and a one-line source note per category (dimensions: the simulator catalogue's defaults)."""
-    if category == "cup":
-        return (Revolved(_cup_profile(0.036, 0.09, 0.004, 0.006)),), "catalogue cup: r 3.6 cm, h 9 cm"
+    """Parts and a one-line source note per category: the train split's typical instance
+    (``objects.family_templates.TRAIN_MEANS``, shipped with the package; never a test instance)."""
+    from tamma_lerobot.objects.family_templates import BOTTLE_WALL_M, TRAIN_MEANS
+
+    if category not in TRAIN_MEANS:
+        raise TemplateError(f"unknown category {category!r}: use one of {', '.join(CATEGORIES)}")
+    v = TRAIN_MEANS[category]
+    cm = lambda x: f"{100 * x:.3g} cm"  # noqa: E731
+    if category == "cup":  # tapered: the base's radius is the rim's / (1 + taper)
+        r, h, w = v["rim_radius_m"], v["height_m"], v["wall_m"]
+        rb = r / (1.0 + v["taper"])
+        prof = ((0.0, 0.0), (rb, 0.0), (r, h), (r - w, h), (rb - w, 0.006), (0.0, 0.006))
+        return (Revolved(prof),), f"train-family cup: rim r {cm(r)}, base r {cm(rb)}, h {cm(h)}"
     if category == "mug":
-        r, h = 0.040, 0.095
-        reach, t, hw = 0.030, 0.010, 0.007
-        z_lo, z_hi, x0 = 0.25 * h, 0.80 * h, r - 0.004
+        r, h, w = v["radius_m"], v["height_m"], v["wall_m"]
+        reach, t, hw = v["handle_reach_m"], v["handle_thickness_m"], 0.007
+        z_lo, z_hi, x0 = v["handle_low"] * h, h - v["handle_top_below_rim_m"], r - 0.004
         return (
-            Revolved(_cup_profile(r, h, 0.005, 0.008)),
+            Revolved(_cup_profile(r, h, w, 0.008)),
             Box((x0 + reach / 2, 0.0, z_lo), (reach / 2, hw, t / 2)),
             Box((x0 + reach / 2, 0.0, z_hi), (reach / 2, hw, t / 2)),
             Box((x0 + reach - t / 2, 0.0, (z_lo + z_hi) / 2), (t / 2, hw, (z_hi - z_lo) / 2 + t / 2)),
-        ), "catalogue mug: r 4 cm, h 9.5 cm, 3 cm C handle on +x"
+        ), f"train-family mug: r {cm(r)}, h {cm(h)}, {cm(reach)} C handle on +x"
     if category == "bottle":
-        R, body_h, neck_r, neck_z, H, w, b = 0.033, 0.14, 0.0165, 0.175, 0.21, 0.003, 0.004
-        prof = (
-            (0.0, 0.0),
-            (R, 0.0),
-            (R, body_h),
-            (neck_r, neck_z),
-            (neck_r, H),
-            (neck_r - w, H),
-            (neck_r - w, neck_z),
-            (R - w, body_h),
-            (R - w, b),
-            (0.0, b),
-        )
-        return (
-            Revolved(prof),
-        ), "catalogue bottle: r 3.3 cm body to 14 cm, neck r 1.65 cm, h 21 cm, open top"
-    if category == "plate":
-        return (
-            Revolved(_dish_profile(0.07, 0.11, 0.022, 0.005, 0.004)),
-        ), "catalogue plate: r 11 cm rim, h 2.2 cm"
-    if category == "bowl":
-        return (
-            Revolved(_dish_profile(0.045, 0.075, 0.06, 0.005, 0.004)),
-        ), "catalogue bowl: r 7.5 cm rim, h 6 cm"
+        R, body_h, w, b = v["radius_m"], v["body_height_m"], BOTTLE_WALL_M, 0.004
+        neck_r = v["neck_bore_m"] / 2 + w
+        neck_z = body_h + v["shoulder_m"]
+        H = neck_z + v["neck_length_m"]
+        prof = ((0.0, 0.0), (R, 0.0), (R, body_h), (neck_r, neck_z), (neck_r, H), (neck_r - w, H),
+                (neck_r - w, neck_z), (R - w, body_h), (R - w, b), (0.0, b))
+        return (Revolved(prof),), (f"train-family bottle: r {cm(R)} body to {cm(body_h)}, neck r {cm(neck_r)}, "
+                                   f"h {cm(H)}, open top")
+    if category in ("plate", "bowl"):
+        r, h = v["rim_radius_m"], v["height_m"]
+        return (Revolved(_dish_profile(v["base_fraction"] * r, r, h, 0.005, v.get("wall_m", 0.004))),), (
+            f"train-family {category}: rim r {cm(r)}, h {cm(h)}")
     if category == "pot":
-        r, h, hl = 0.10, 0.11, 0.035
+        r, h, hl = v["radius_m"], v["height_m"], 0.035
         return (
-            Revolved(_cup_profile(r, h, 0.004, 0.006)),
+            Revolved(_cup_profile(r, h, v["wall_m"], 0.006)),
             Box((r + hl / 2 - 0.003, 0.0, h - 0.015), (hl / 2, 0.025, 0.005)),
             Box((-(r + hl / 2 - 0.003), 0.0, h - 0.015), (hl / 2, 0.025, 0.005)),
-        ), "catalogue pot: r 10 cm, h 11 cm, two side handles on x"
+        ), f"train-family pot: r {cm(r)}, h {cm(h)}, two side handles on x"
     if category == "basket":
-        lx, ly, h, w, b = 0.30, 0.22, 0.12, 0.006, 0.006
+        lx, ly, h, w, b = v["length_m"], v["width_m"], v["height_m"], v["wall_m"], 0.006
         hx, hy = lx / 2, ly / 2
         return (
             Box((0, 0, b / 2), (hx, hy, b / 2)),
@@ -291,17 +290,20 @@ def _parts(category: str) -> tuple[tuple, str]:
             Box((-hx + w / 2, 0, h / 2), (w / 2, hy, h / 2)),
             Box((0, hy - w / 2, h / 2), (hx - w, w / 2, h / 2)),
             Box((0, -hy + w / 2, h / 2), (hx - w, w / 2, h / 2)),
-        ), "catalogue basket: 30 x 22 x 12 cm open box"
+        ), f"train-family basket: {cm(lx)} x {cm(ly)} x {cm(h)} open box"
     if category == "cube":
-        e = 0.0475
-        return (Box((0, 0, e / 2), (e / 2, e / 2, e / 2)),), "mean of the catalogue cubes: 4.75 cm edge"
+        e = float(np.mean(v["edge_m"]))
+        return (Box((0, 0, e / 2), (e / 2, e / 2, e / 2)),), f"train-family cube: {cm(e)} edge"
     if category == "sponge":
-        return (Box((0, 0, 0.015), (0.045, 0.03, 0.015)),), "catalogue sponge: 9 x 6 x 3 cm box"
-    if category == "toy":
-        return (
-            Box((0, 0, 0.0385), (0.05, 0.0335, 0.0385)),
-        ), "generic box 10 x 6.7 x 7.7 cm (between the catalogue duck and toy car; no common toy shape)"
-    raise TemplateError(f"unknown category {category!r}: use one of {', '.join(CATEGORIES)}")
+        lx, ly, t = v["length_m"], v["width_m"], v["thickness_m"]
+        return (Box((0, 0, t / 2), (lx / 2, ly / 2, t / 2)),), f"train-family sponge: {cm(lx)} x {cm(ly)} x {cm(t)} box"
+    # toy: no common shape across the kinds (duck, car, robot): a box of their mean extents
+    from tamma_lerobot.objects.family_templates import TOYS, fit_template
+
+    ext = np.mean([sorted(fit_template("toy", kind=k).size[:2])[::-1] + [fit_template("toy", kind=k).size[2]]
+                   for k in TOYS], 0)
+    return (Box((0, 0, ext[2] / 2), (ext[0] / 2, ext[1] / 2, ext[2] / 2)),), (
+        f"generic box {cm(ext[0])} x {cm(ext[1])} x {cm(ext[2])}: the mean extents of the train family's toy kinds")
 
 
 def _sample(parts: tuple, meshes: list, spacing_m: float, max_points: int, rng: np.random.Generator):

@@ -131,6 +131,8 @@ def views_from_dataset(root: str | Path, repo_id: str | None = None, camera: str
         raise ScanError(f"{root}: observation.state lacks the camera pose entries {missing}: the scan has no "
                         "camera poses; re-record it with --robot.type=tamma_mobile_panda")
     idx = [names.index(k) for k in info["pose_features"]]
+    base_idx = [names.index(k) for k in ("base_x.pos", "base_y.pos", "base_yaw.pos")] if all(
+        k in names for k in ("base_x.pos", "base_y.pos", "base_yaw.pos")) else None
     ep_from = {int(e): int(f) for e, f in zip(ds.meta.episodes["episode_index"],
                                               ds.meta.episodes["dataset_from_index"], strict=True)}
     out = []
@@ -142,8 +144,10 @@ def views_from_dataset(root: str | Path, repo_id: str | None = None, camera: str
         rgb = (item[f"observation.images.{camera}"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
         depth = item[f"observation.images.{camera}_depth"].numpy()[0]  # the video decoder gives float mm
         depth_m = depth_to_mm_u16(depth, "mm").astype(np.float32) / 1000.0
-        T = pose7_to_T(item["observation.state"].numpy()[idx])
-        out.append(RGBDView(rgb, depth_m, T, intr, str(r.get("subscene")),
-                            {"name": f"{r.get('subscene')}/{r.get('view')}", "episode": ep,
-                             "frame": int(r["frame_index"])}))
+        state = item["observation.state"].numpy()
+        T = pose7_to_T(state[idx])
+        meta = {"name": f"{r.get('subscene')}/{r.get('view')}", "episode": ep, "frame": int(r["frame_index"])}
+        if base_idx is not None:  # the base station it was taken from (registration groups by it)
+            meta["base_pose"] = tuple(float(state[i]) for i in base_idx)
+        out.append(RGBDView(rgb, depth_m, T, intr, str(r.get("subscene")), meta))
     return validate_views(out)

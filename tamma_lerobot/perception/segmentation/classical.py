@@ -122,20 +122,29 @@ def colour_name(scores: dict[str, float]) -> str:
 
 #: Category prototypes: footprint length, width, height (m), fill of the bounding rectangle by the
 #: footprint (circle ~0.79, rectangle 1.0), hollow (1: open container), handle (1: a side handle).
-#: Typical household sizes (those of the simulated room's catalogue); ``toy`` has two kinds.
-PROTOTYPES: tuple[tuple[str, str | None, tuple[float, float, float], float, float, float], ...] = (
-    ("cup", None, (0.072, 0.072, 0.090), 0.79, 1.0, 0.0),
-    ("mug", None, (0.106, 0.080, 0.095), 0.70, 1.0, 1.0),
-    ("bottle", None, (0.066, 0.066, 0.210), 0.79, 0.0, 0.0),
-    ("plate", None, (0.220, 0.220, 0.022), 0.79, 1.0, 0.0),
-    ("bowl", None, (0.150, 0.150, 0.060), 0.79, 1.0, 0.0),
-    ("basket", None, (0.300, 0.220, 0.120), 1.00, 1.0, 0.0),
-    ("pot", None, (0.270, 0.200, 0.110), 0.70, 1.0, 1.0),
-    ("cube", None, (0.050, 0.050, 0.050), 1.00, 0.0, 0.0),
-    ("sponge", None, (0.090, 0.060, 0.030), 1.00, 0.0, 0.0),
-    ("toy", "duck", (0.099, 0.068, 0.101), 0.80, 0.0, 0.0),
-    ("toy", "car", (0.100, 0.066, 0.053), 0.95, 0.0, 0.0),
-)
+#: The sizes are the train split's typical instances (``objects.family_templates.fit_template``, the
+#: shipped train-family means: no test instance, no simulator catalogue); ``toy`` has one prototype per
+#: toy kind of the families (duck, car, robot). Fill, hollow and handle are the category's shape.
+_PROTOTYPE_SHAPE = {  # category (or toy kind) -> (fill, hollow, handle)
+    "cup": (0.79, 1.0, 0.0), "mug": (0.70, 1.0, 1.0), "bottle": (0.79, 0.0, 0.0), "plate": (0.79, 1.0, 0.0),
+    "bowl": (0.79, 1.0, 0.0), "basket": (1.00, 1.0, 0.0), "pot": (0.70, 1.0, 1.0), "cube": (1.00, 0.0, 0.0),
+    "sponge": (1.00, 0.0, 0.0), "duck": (0.80, 0.0, 0.0), "car": (0.95, 0.0, 0.0), "robot": (0.85, 0.0, 0.0),
+}
+
+
+def _prototypes() -> tuple[tuple[str, str | None, tuple[float, float, float], float, float, float], ...]:
+    from tamma_lerobot.objects.family_templates import TOYS, fit_template
+
+    out = []
+    for cat in ("cup", "mug", "bottle", "plate", "bowl", "basket", "pot", "cube", "sponge", "toy"):
+        for kind in (TOYS if cat == "toy" else (None,)):
+            sx, sy, sz = fit_template(cat, kind=kind).size
+            out.append((cat, kind, (round(max(sx, sy), 4), round(min(sx, sy), 4), round(sz, 4)),
+                        *_PROTOTYPE_SHAPE[kind or cat]))
+    return tuple(out)
+
+
+PROTOTYPES = _prototypes()
 SIZE_SIGMA = 0.22  # log-size tolerance of a prototype (~ +-25 %)
 ROUND = ("cup", "mug", "bottle", "plate", "bowl", "pot")  # round bodies: scored on a fitted circle when one fits
 

@@ -64,18 +64,18 @@ class RobotProxy(StateManipulator):
         return self._obs
 
     def wrist_view(self):
-        """The latest wrist-camera frame as a ``perception.views.RGBDView`` (its intrinsics those of the
+        """The latest wrist-camera frame as a ``wrist_camera.WristFrame`` (its intrinsics those of the
         robot's D435 at the stream's size), or None when the observation carries no depth or pose."""
         o = self.obs
         if o.depth_m is None or o.T_map_cam is None or o.rgb is None:
             return None
         from tamma_lerobot.geometry.pointcloud import PinholeIntrinsics
-        from tamma_lerobot.perception.views import RGBDView
         from tamma_lerobot.robots.mobile_panda.geometry import camera_intrinsics
+        from tamma_lerobot.robots.mobile_panda.wrist_camera import WristFrame
 
         h, w = o.depth_m.shape
         intr = PinholeIntrinsics(**camera_intrinsics(w, h))
-        return RGBDView(o.rgb, o.depth_m, o.T_map_cam, intr, meta={"name": f"wrist@{self.time_s:.1f}s"})
+        return WristFrame(o.rgb, o.depth_m, o.T_map_cam, intr, meta={"name": f"wrist@{self.time_s:.1f}s"})
 
     def step(self) -> None:
         """One control period: hand the command over, wait for the next observation."""

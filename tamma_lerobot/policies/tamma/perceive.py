@@ -20,6 +20,8 @@ poses -> imagined placement. Nothing here reads the simulator.
 
 from __future__ import annotations
 
+import copy
+
 import json
 import logging
 import os
@@ -35,7 +37,7 @@ from .errors import TaskAborted
 from .world import WorldModel, template_spec
 
 logger = logging.getLogger(__name__)
-SEMANTICS_VERSION = 9  # bump when segmentation or fusion changes: cached semantics are rebuilt
+SEMANTICS_VERSION = 10  # bump when segmentation or fusion changes: cached semantics are rebuilt
 
 
 # A walled container's template fit either locks (score >= 0.94 and <= 0.8 cm from the truth over
@@ -119,6 +121,7 @@ def save_semantics(path: str | Path, semantics) -> Path:
         "subscenes": _plain(subscenes, "subscenes"),
         "depth_fills": [[int(vi), put(f"depth_fills.{i}.idx", idx), put(f"depth_fills.{i}.m", m)]
                         for i, (vi, idx, m) in enumerate(semantics.depth_fills)],
+        "registration": _plain(getattr(semantics, "registration", {}) or {}, "registration"),
     }
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -154,6 +157,7 @@ def load_semantics(path: str | Path):
             subscenes=subscenes,
             depth_fills=[(vi, arrays[idx], arrays[m]) for vi, idx, m in header["depth_fills"]],
             tentative=[instance(d) for d in header["tentative"]],
+            registration=header.get("registration", {}),
         )
     except (OSError, ValueError, KeyError, TypeError) as err:  # json and zip errors are ValueErrors/OSErrors
         logger.info("ignoring the semantics cache %s (%s): rebuilding it", path, err)
@@ -176,7 +180,7 @@ class Perception:
     def load_scan(self, scan) -> None:
         from tamma_lerobot.geometry.pointcloud import depth_to_points
         from tamma_lerobot.perception.scene_memory import SceneMemory, views_key
-        from tamma_lerobot.perception.semantics import apply_depth_fills, build_semantics
+        from tamma_lerobot.perception.semantics import apply_depth_fills, apply_registration, build_semantics
         from tamma_lerobot.perception.tables import estimate_table
         from tamma_lerobot.perception.views import validate_views, views_from_dataset
 
@@ -186,7 +190,8 @@ class Perception:
             views = views_from_dataset(scan)
         if not views and self.cfg.scan_root:
             views = views_from_dataset(self.cfg.scan_root)
-        self.views = validate_views(list(views))
+        # copies: registration corrects their camera poses, and the scan's own views stay as recorded
+        self.views = validate_views([copy.copy(v) for v in views])
         cache = Path(self.cfg.cache_dir).expanduser()
         cache.mkdir(parents=True, exist_ok=True)
         spread = float(self.cfg.station_spread_m)
@@ -198,17 +203,21 @@ class Perception:
         self.semantics = load_semantics(sem_path) if sem_path.exists() else None
         if self.semantics is not None:
             apply_depth_fills(self.views, getattr(self.semantics, "depth_fills", []))
+            apply_registration(self.views, getattr(self.semantics, "registration", {}))
             self.report["semantics_cached"] = True
         else:
             seg = self._segmenter()
             # only a shape-aware completer can give a glass object its depth back (a hole fill would
             # put the table there)
             hole_completer = self._completer() if self.cfg.depth_completion in ("shape_prior", "diffusion") else None
+            sigma = (float(self.cfg.base_sigma_m), float(self.cfg.base_sigma_deg))
             self.semantics = build_semantics(self.views, seg, completer=hole_completer, keep_segmentations=False,
-                                             station_spread_m=spread)
+                                             base_sigma=sigma if spread > 0 else None, station_spread_m=spread)
             save_semantics(sem_path, self.semantics)
             self.report["semantics_cached"] = False
         self.report["depth_hole_fills"] = len(getattr(self.semantics, "depth_fills", []))
+        reg = getattr(self.semantics, "registration", {}) or {}
+        self.report["registration"] = {k: v for k, v in reg.items() if k not in ("corrections_T", "corrections")}
         seen = [*self.semantics.instances, *getattr(self.semantics, "tentative", [])]
         self.names = {i.id: _obj_name(i) for i in seen}
         self.memory = SceneMemory.build_or_load(self.views, cache, labels=self.semantics.instance_images,

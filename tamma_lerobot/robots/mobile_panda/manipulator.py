@@ -142,6 +142,26 @@ class RobotManipulator(StateManipulator):
         self._read()
         self._steps += 1
 
+    def wrist_view(self):
+        """One frame of the wrist RGB-D camera as a ``wrist_camera.WristFrame`` (the camera's own
+        intrinsics, depth in metres, ``T_map_cam`` from the base pose, the joints and ``T_hand_cam``),
+        or None when the wrist camera records no depth (``use_depth=false``)."""
+        from tamma_lerobot.geometry.pointcloud import PinholeIntrinsics
+        from tamma_lerobot.robots.mobile_panda.kinematics import pose7_to_matrix
+        from tamma_lerobot.robots.mobile_panda.wrist_camera import WristFrame
+
+        name = self.robot.config.wrist_camera
+        obs = self.robot.get_observation()  # the cameras' latest frames and the camera pose
+        depth, rgb = obs.get(f"{name}_depth"), obs.get(name)
+        cam = self.robot.cameras[name]
+        if depth is None or rgb is None or not hasattr(cam, "camera_info"):
+            return None
+        info = cam.camera_info()
+        T = pose7_to_matrix(np.array([obs[k] for k in self.robot._cam_pose_names], float))
+        d = np.asarray(depth, np.float32).reshape(np.asarray(depth).shape[:2]) * float(info.get("depth_scale_m", 0.001))
+        return WristFrame(np.asarray(rgb, np.uint8), d, T, PinholeIntrinsics(**info["intrinsics"]),
+                          meta={"name": f"{name}@{self.time_s:.1f}s"})
+
     def stop(self) -> None:
         """Base stopped, arm holding where it is (the robot's safe stop)."""
         self.robot.backend.safe_stop()

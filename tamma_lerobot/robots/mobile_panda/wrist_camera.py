@@ -9,11 +9,28 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from tamma_lerobot.geometry.pointcloud import PinholeIntrinsics
+
 from tamma_lerobot.robots.mobile_panda import geometry
 from tamma_lerobot.robots.mobile_panda.assets import READY_Q
+
+
+@dataclass
+class WristFrame:
+    """One wrist RGB-D frame as the robot reports it: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32
+    metres (0 = no return), ``T_map_cam`` (the camera in the map, through the robot's believed base
+    pose and its calibrated ``T_hand_cam``) and the camera's ``intrinsics``. The same fields as a
+    scan view (``perception.views.RGBDView``), so perception reads either."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    T_map_cam: np.ndarray
+    intrinsics: PinholeIntrinsics
+    meta: dict = field(default_factory=dict)
 
 
 def look_at(cam_pos, aim) -> np.ndarray:

@@ -452,12 +452,12 @@ def test_registering_the_stations_by_their_objects_undoes_their_localisation_err
 
     views, segs = room["views"], room["segs"]
     spread = station_spread_m(0.025, 1.2)
-    corr, rep = register_stations(views, segs, spread, 0.025, 1.2)
+    corr, rep = register_stations(views, segs, spread, 0.025, 1.2, fuse=fuse_views)
     assert corr == {} and "already agree" in rep["skipped"] and rep["median_before_mm"] < 5.0, rep
     labels = lambda s: [(i.category, i.colour, i.subscene) for i in s.instances]  # noqa: E731
     for seed in range(2):
         noisy, _ = _station_errors(views, np.random.default_rng(seed))
-        corr, rep = register_stations(noisy, segs, spread, 0.025, 1.2)
+        corr, rep = register_stations(noisy, segs, spread, 0.025, 1.2, fuse=fuse_views)
         assert rep["median_before_mm"] > 30.0 and rep["median_after_mm"] < 5.0, rep
         fixed = [copy.copy(v) for v in noisy]
         assert apply_corrections(fixed, corr) == sum(1 for v in views if v.subscene != "room")

@@ -18,9 +18,10 @@ as landmarks:
    reweighted least squares with Cauchy weights at ``landmark_sigma_m``, so that the few landmarks
    two stations saw from opposite sides (their centres centimetres apart) do not drag the rest.
 
-4. The corrections are kept only when they at least halve the landmarks' median disagreement: on
-   exact poses the stations agree to about a millimetre already, and a fit would only turn the
-   centres' own few-mm biases (an object one station saw from one side) into station shifts.
+4. The corrections are kept only when the landmarks' median disagreement exceeds twice their own
+   noise (``2 landmark_sigma_m``) and the fit at least halves it: on exact poses with D435 noise
+   the stations agree to 1-7 mm already, and a fit would only turn the centres' own few-mm biases
+   (an object one station saw from one side) into station shifts, moving every object off.
 
 A station with no landmark shared keeps its poses (its prior alone: no correction). Views without a
 base pose (``meta["base_pose"]``) are left alone and registration says so.
@@ -50,13 +51,12 @@ def correction_T(base_xy, d) -> np.ndarray:
     return pose(bx + d[0], by + d[1], 0.0, d[2]) @ np.linalg.inv(pose(bx, by, 0.0, 0.0))
 
 
-def register_stations(views, segmentations, spread_m: float, sigma_m: float, sigma_deg: float,
+def register_stations(views, segmentations, spread_m: float, sigma_m: float, sigma_deg: float, fuse,
                       landmark_sigma_m: float = 0.01, **fuse_kwargs) -> tuple[dict, dict]:
     """Per-station corrections (``station_key`` -> 4x4 map-frame transform to apply to its views'
     ``T_map_cam``) and a report (stations, landmarks matched and kept, the corrections in mm / deg,
-    the median disagreement before and after). See the module docstring."""
-    from tamma_lerobot.perception.semantics import fuse_views
-
+    the median disagreement before and after). ``fuse`` fuses one station's views
+    (``semantics.fuse_views``, which calls this module). See the module docstring."""
     groups: dict[tuple, list[int]] = {}
     for i, v in enumerate(views):
         k = station_key(v)
@@ -72,7 +72,7 @@ def register_stations(views, segmentations, spread_m: float, sigma_m: float, sig
     kw = {**fuse_kwargs, "min_views": 1, "keep_segmentations": False}
     for k in keys:
         idx = groups[k]
-        sem = fuse_views([views[i] for i in idx], [segmentations[i] for i in idx], **kw)
+        sem = fuse([views[i] for i in idx], [segmentations[i] for i in idx], **kw)
         marks[k] = [((i.category, i.colour, i.subscene), np.asarray(i.centre[:2], float)) for i in sem.instances]
     pairs = []  # (station a, point in a, station b, point in b)
     for ia, a in enumerate(keys):
@@ -134,10 +134,12 @@ def register_stations(views, segmentations, spread_m: float, sigma_m: float, sig
     med_before, med_after = float(np.median(before)), float(np.median(after))
     report.update(kept=int(use.sum()), median_before_mm=round(1000 * med_before, 1),
                   median_after_mm=round(1000 * med_after, 1))
-    if not med_after < 0.5 * med_before:
+    if not (med_before > 2 * landmark_sigma_m and med_after < 0.5 * med_before):
         # the stations agree already (exact poses): the centres' own biases, of a few mm where a
         # station saw an object from one side, are all the fit could explain
-        report["skipped"] = "the stations already agree (the fit would not halve their disagreement)"
+        report["skipped"] = (f"the stations already agree (median {1000 * med_before:.0f} mm, within twice the "
+                             f"landmarks' {1000 * landmark_sigma_m:.0f} mm)" if med_before <= 2 * landmark_sigma_m
+                             else "the fit would not halve the stations' disagreement")
         return {}, report
     corr = {k: correction_T(bases[k], x[col[k]:col[k] + 3]) for k in keys}
     report.update(

@@ -740,7 +740,7 @@ def build_semantics(views, segmenter=None, completer=None, base_sigma=None, **fu
         from tamma_lerobot.perception.register import apply_corrections, register_stations
 
         spread = station_spread_m(*base_sigma)
-        corr, registration = register_stations(views, segs, spread, *base_sigma)
+        corr, registration = register_stations(views, segs, spread, *base_sigma, fuse=fuse_views)
         registration["views_moved"] = apply_corrections(views, corr)
         registration["corrections_T"] = [[list(k), np.asarray(T).tolist()] for k, T in corr.items()]
         fuse_kwargs.setdefault("station_spread_m", spread)

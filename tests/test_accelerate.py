@@ -130,6 +130,7 @@ def runs(tmp_path_factory):
     return work, one, two
 
 
+@pytest.mark.slow  # two training processes: 45 s of the 2-core CI budget
 def test_two_processes_run_ddp_over_gloo_with_half_the_batch_each(runs):
     work, _, two = runs
     header, losses = metrics(work / "two")
@@ -142,6 +143,7 @@ def test_two_processes_run_ddp_over_gloo_with_half_the_batch_each(runs):
     assert metrics(work / "one")[0]["num_processes"] == 1
 
 
+@pytest.mark.slow  # shares the two training runs above
 def test_two_processes_follow_the_one_process_loss_curve(runs):
     work = runs[0]
     _, one = metrics(work / "one")

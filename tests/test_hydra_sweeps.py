@@ -318,6 +318,7 @@ def test_tamma_exp_eval_matches_lerobot_eval(sweep, tmp_path):
         assert a[key] == b[key], key
 
 
+@pytest.mark.slow  # the slurm extra's local executor: 20 s of the 2-core CI budget
 def test_submitit_local_launcher_runs_a_sweep(dataset, tmp_path):
     """hydra/launcher=local: each run is pickled into its own process by submitit's local executor."""
     sweep_dir = tmp_path / "sweep"

@@ -92,6 +92,7 @@ def test_sample_tasks_are_cross_table(sim):
         sample_tasks(sim, rng, "juggle")
 
 
+@pytest.mark.slow  # the skills run end to end in the default suite through the policy tests
 def test_pick_place_across_tables(sim, planner):
     """'Move the blue cup to the plate': the cup stands inside the plate on the other table."""
     sim.reset(0)
@@ -112,6 +113,7 @@ def test_pick_place_across_tables(sim, planner):
             assert np.linalg.norm(moved) < 0.03, name
 
 
+@pytest.mark.slow  # a stack runs through the same TaskRunner in test_tamma_policy (copied world)
 def test_stack_cube_on_cube(sim, planner):
     sim.reset(0)
     before = _gt(sim)

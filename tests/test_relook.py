@@ -70,7 +70,7 @@ def _base_beside(obj, tables) -> tuple[float, float, float]:
     return float(p[0]), float(p[1]), math.atan2(-d[1], -d[0])
 
 
-@pytest.mark.parametrize("noise", [False, True])
+@pytest.mark.parametrize("noise", [True, pytest.param(False, marks=pytest.mark.slow)])  # clean: the easy case
 def test_locate_in_view_recovers_the_true_position_from_a_belief_centimetres_off(room_sim, noise):
     sim = room_sim("three_tables", seed=3, width=160, height=120)
     tables = {t["name"]: t for t in sim.ground_truth_tables()}

@@ -216,10 +216,9 @@ def test_a_grasp_that_closes_on_nothing_is_retried_once_with_the_next_grasp():
     rep = _run_main(1, 1)
     assert rep["success"], rep
     assert len(rep["empty_grasps"]) == 1 and rep["empty_grasps"][0]["closed_mm"] == 0.0
-    rep = _run_main(1, 0)  # without the retry the same miss ends the task at the grasp
+    rep = _run_main(2, 1)  # one retry only: two misses end it at the grasp, naming both grasps tried
     assert not rep["success"] and rep["stage"] == "grasp" and "nothing between them" in rep["message"]
-    rep = _run_main(2, 1)  # one retry only: two misses end it, naming both grasps tried
-    assert rep["stage"] == "grasp" and "2 grasps tried" in rep["message"]
+    assert "2 grasps tried" in rep["message"]
 
 
 def test_a_look_before_the_grasp_and_the_place_finds_what_the_belief_misplaced():

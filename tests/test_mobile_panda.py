@@ -442,6 +442,7 @@ def test_the_robot_is_a_mobile_manipulator_for_the_task_runner():
         m.step()
         assert m.is_stable()
         # the closed loop's look: one wrist frame, depth in metres, posed where the observation says
+        assert m.has_wrist_depth  # the wrist camera records depth (its config says so; nothing read)
         f = m.wrist_view()
         obs = robot.get_observation()
         assert f.rgb.shape == (48, 64, 3) and f.depth.shape == (48, 64) and f.depth.dtype == np.float32

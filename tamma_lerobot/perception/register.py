@@ -48,7 +48,7 @@ def correction_T(base_xy, d) -> np.ndarray:
     """The map-frame correction of a station at ``base_xy``: turn by ``d[2]`` about it, shift by
     ``d[:2]``."""
     bx, by = float(base_xy[0]), float(base_xy[1])
-    return pose(bx + d[0], by + d[1], 0.0, d[2]) @ np.linalg.inv(pose(bx, by, 0.0, 0.0))
+    return pose(bx + d[0], by + d[1], 0.0, d[2]) @ pose(-bx, -by, 0.0, 0.0)
 
 
 def register_stations(views, segmentations, spread_m: float, sigma_m: float, sigma_deg: float, fuse,
@@ -142,10 +142,9 @@ def register_stations(views, segmentations, spread_m: float, sigma_m: float, sig
                              else "the fit would not halve the stations' disagreement")
         return {}, report
     corr = {k: correction_T(bases[k], x[col[k]:col[k] + 3]) for k in keys}
-    report.update(
-                  corrections=[{"station": [round(v / 1000, 3) for v in k],
-                                "shift_mm": round(1000 * float(np.hypot(*x[col[k]:col[k] + 2])), 1),
-                                "turn_deg": round(math.degrees(float(x[col[k] + 2])), 2)} for k in keys])
+    report["corrections"] = [{"station": [round(v / 1000, 3) for v in k],
+                              "shift_mm": round(1000 * float(np.hypot(*x[col[k]:col[k] + 2])), 1),
+                              "turn_deg": round(math.degrees(float(x[col[k] + 2])), 2)} for k in keys]
     return corr, report
 
 

@@ -300,8 +300,8 @@ def _parts(category: str) -> tuple[tuple, str]:
     # toy: no common shape across the kinds (duck, car, robot): a box of their mean extents
     from tamma_lerobot.objects.family_templates import TOYS, fit_template
 
-    ext = np.mean([sorted(fit_template("toy", kind=k).size[:2])[::-1] + [fit_template("toy", kind=k).size[2]]
-                   for k in TOYS], 0)
+    sizes = [fit_template("toy", kind=k).size for k in TOYS]
+    ext = np.mean([(max(s[0], s[1]), min(s[0], s[1]), s[2]) for s in sizes], 0)
     return (Box((0, 0, ext[2] / 2), (ext[0] / 2, ext[1] / 2, ext[2] / 2)),), (
         f"generic box {cm(ext[0])} x {cm(ext[1])} x {cm(ext[2])}: the mean extents of the train family's toy kinds")
 

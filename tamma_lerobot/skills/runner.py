@@ -317,8 +317,10 @@ class TaskRunner:
         without ``wrist_view()`` or a world without ``look()`` (the simulator's ground truth knows
         where things are) skips it."""
         look, view = getattr(self.world, "look", None), getattr(self.robot, "wrist_view", None)
-        if not self.look or look is None or view is None or name not in self.objects() or view() is None:
-            return False  # (a robot whose observation carries no wrist depth has no view to look with)
+        # (a robot whose wrist camera gives no depth has no view to look with; asked without a frame read)
+        if (not self.look or look is None or view is None or name not in self.objects()
+                or not getattr(self.robot, "has_wrist_depth", True)):
+            return False
         o = self.objects()[name]
         T_before = np.asarray(o["T_map_obj"], float).copy()
         base = self.robot.base_pose()

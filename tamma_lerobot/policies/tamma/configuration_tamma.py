@@ -15,6 +15,8 @@ from lerobot.configs import NormalizationMode
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.optim.optimizers import AdamWConfig
 
+from tamma_lerobot.robots.mobile_panda.geometry import BASE_LOCALISATION_SIGMA_DEG, BASE_LOCALISATION_SIGMA_M
+
 WORLDS = ("perception", "oracle")
 SEGMENTERS = ("classical", "unet", "open_vocab")
 COMPLETERS = ("none", "classical", "shape_prior", "diffusion")
@@ -98,8 +100,8 @@ class TammaConfig(PreTrainedConfig):
     imagine_window: bool = True
     templates: str = "catalogue"
     look: bool = True
-    base_sigma_m: float = 0.025
-    base_sigma_deg: float = 1.2
+    base_sigma_m: float = BASE_LOCALISATION_SIGMA_M
+    base_sigma_deg: float = BASE_LOCALISATION_SIGMA_DEG
     concurrent: bool = True
     train_resolution: tuple[int, int] = (160, 120)
     cache_dir: str = "~/.cache/tamma_lerobot/scene_memory"

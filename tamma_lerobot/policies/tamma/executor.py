@@ -63,12 +63,18 @@ class RobotProxy(StateManipulator):
             raise RuntimeError("robot proxy read before the first observation")
         return self._obs
 
+    @property
+    def has_wrist_depth(self) -> bool:
+        """Whether the observations carry the wrist camera's depth and pose (what a look needs)."""
+        o = self._obs
+        return o is not None and o.depth_m is not None and o.T_map_cam is not None and o.rgb is not None
+
     def wrist_view(self):
         """The latest wrist-camera frame as a ``wrist_camera.WristFrame`` (its intrinsics those of the
         robot's D435 at the stream's size), or None when the observation carries no depth or pose."""
-        o = self.obs
-        if o.depth_m is None or o.T_map_cam is None or o.rgb is None:
+        if not self.has_wrist_depth:
             return None
+        o = self.obs
         from tamma_lerobot.geometry.pointcloud import PinholeIntrinsics
         from tamma_lerobot.robots.mobile_panda.geometry import camera_intrinsics
         from tamma_lerobot.robots.mobile_panda.wrist_camera import WristFrame

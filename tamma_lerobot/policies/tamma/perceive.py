@@ -21,7 +21,6 @@ poses -> imagined placement. Nothing here reads the simulator.
 from __future__ import annotations
 
 import copy
-
 import json
 import logging
 import os

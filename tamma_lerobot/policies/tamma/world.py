@@ -130,10 +130,15 @@ class PerceivedWorld:
     runner commands (for where the hand is and how far the fingers are open); ``pour_source`` is
     believed to hold 300 ml until it has been poured."""
 
-    def __init__(self, model: WorldModel, robot, pour_source: str | None = None, look_radius_m: float = 0.11,
+    def __init__(self, model: WorldModel, robot, pour_source: str | None = None, look_radius_m: float | None = None,
                  look_min_score: float = 0.6):
         self.model = model
         self.robot = robot
+        if look_radius_m is None:  # a Hermes-class base's spread (what policy.base_sigma_* default to)
+            from tamma_lerobot.perception.semantics import station_spread_m
+            from tamma_lerobot.robots.mobile_panda.geometry import BASE_LOCALISATION_SIGMA_DEG, BASE_LOCALISATION_SIGMA_M
+
+            look_radius_m = station_spread_m(BASE_LOCALISATION_SIGMA_M, BASE_LOCALISATION_SIGMA_DEG)
         self.look_radius_m, self.look_min_score = float(look_radius_m), float(look_min_score)
         self._held: tuple[str, np.ndarray] | None = None  # name, T_tcp_obj
         if pour_source is not None:

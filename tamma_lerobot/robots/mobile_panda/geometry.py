@@ -35,6 +35,11 @@ CAMERA_FX, CAMERA_FY, CAMERA_CX, CAMERA_CY = 615.0, 615.0, 320.0, 240.0
 DEPTH_NEAR_M, DEPTH_FAR_M = 0.1, 6.0
 
 BASE_MAX_LIN_MPS = 1.0
+# localisation accuracy of a Hermes-class lidar SLAM base (1 sigma per axis, and in yaw): inside the
+# "few cm and 1-2 deg" such bases are taken to give; SLAMTEC publishes no figure. The policy's prior
+# (policy.base_sigma_*) and the simulator's pose errors (sim.tamma_room.pose_noise) default to it.
+BASE_LOCALISATION_SIGMA_M = 0.025
+BASE_LOCALISATION_SIGMA_DEG = 1.2
 BASE_MAX_ANG_RPS = 1.0
 ARM_MAX_CART_MPS = 0.2
 GRIPPER_MAX_WIDTH_M = 0.08

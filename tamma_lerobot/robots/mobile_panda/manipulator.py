@@ -142,6 +142,12 @@ class RobotManipulator(StateManipulator):
         self._read()
         self._steps += 1
 
+    @property
+    def has_wrist_depth(self) -> bool:
+        """Whether the wrist camera records depth (its config's ``use_depth``): asked without a read."""
+        cfg = self.robot.config.cameras.get(self.robot.config.wrist_camera)
+        return bool(getattr(cfg, "use_depth", False))
+
     def wrist_view(self):
         """One frame of the wrist RGB-D camera as a ``wrist_camera.WristFrame`` (the camera's own
         intrinsics, depth in metres, ``T_map_cam`` from the base pose, the joints and ``T_hand_cam``),

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tamma_lerobot.geometry.pointcloud import PinholeIntrinsics
-
 from tamma_lerobot.robots.mobile_panda import geometry
 from tamma_lerobot.robots.mobile_panda.assets import READY_Q
 

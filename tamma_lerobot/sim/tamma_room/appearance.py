@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tamma_lerobot.geometry.transforms import from_rotvec
+
 
 @dataclass(frozen=True)
 class AppearanceConfig:
@@ -45,8 +47,7 @@ def _tilt(d: np.ndarray, rng: np.random.Generator, max_rad: float) -> np.ndarray
     """``d`` (a unit direction) turned by up to ``max_rad`` about a random horizontal axis."""
     a = rng.uniform(0.0, 2.0 * math.pi)
     axis = np.array([math.cos(a), math.sin(a), 0.0])
-    t = rng.uniform(0.0, max_rad)
-    d2 = d * math.cos(t) + np.cross(axis, d) * math.sin(t) + axis * (axis @ d) * (1 - math.cos(t))
+    d2 = from_rotvec(axis * rng.uniform(0.0, max_rad), np.zeros(3))[:3, :3] @ d
     return d2 / np.linalg.norm(d2)
 
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tamma_lerobot.geometry.transforms import from_rotvec, invert, se2_to_T, wrap_angle
+from tamma_lerobot.robots.mobile_panda.geometry import BASE_LOCALISATION_SIGMA_DEG, BASE_LOCALISATION_SIGMA_M
 
 TURN_RADIUS_M = 0.3  # a turn in place of 1 rad drifts the estimate as much as driving this far
 
@@ -37,8 +38,8 @@ TURN_RADIUS_M = 0.3  # a turn in place of 1 rad drifts the estimate as much as d
 class PoseErrorConfig:
     """Spreads (1 sigma) of the errors; all zero reproduces the truth."""
 
-    base_sigma_m: float = 0.025
-    base_sigma_yaw_deg: float = 1.2
+    base_sigma_m: float = BASE_LOCALISATION_SIGMA_M
+    base_sigma_yaw_deg: float = BASE_LOCALISATION_SIGMA_DEG
     decorrelation_m: float = 2.0
     hand_eye_sigma_m: float = 0.002
     hand_eye_sigma_deg: float = 0.3

@@ -59,14 +59,33 @@ TASK_KINDS = ALL_TASK_KINDS  # long: the paper's four-subscene task
 TASK_SECONDS = {"pick_place": 240, "stack": 240, "pour": 300, "tidy_up": 600, "long": 900}
 
 
-def resolve_layout(task: str, layout: str | None) -> str:
-    """The room for a task: ``four_subscenes`` for the long task, else ``three_tables`` unless named."""
+def resolve_layout(task: str, layout: str | None, objects: str = "catalogue") -> str:
+    """The room for a task: ``four_subscenes`` for the long task, else ``three_tables`` unless named
+    (``tables_<n>``: n tables drawn per room, with object families)."""
+    from tamma_lerobot.sim.tamma_room.scene import generated_tables
+
     if layout is None:
         return "four_subscenes" if task == "long" else "three_tables"
     if task == "long" and layout != "four_subscenes":
         raise ValueError(f"env.task=long is the four-subscene task (shelf, sink, two tables), not {layout!r}: "
                          "use --env.layout=four_subscenes or leave env.layout out")
+    if generated_tables(layout) is not None and objects != "families":  # raises on an unknown name
+        raise ValueError(f"env.layout={layout} draws its tables per room and holds object families: "
+                         "add --env.objects=families")
     return layout
+
+
+def episode_seconds(task: str, layout: str) -> float:
+    """Simulated seconds an episode of ``task`` gets: ``TASK_SECONDS``, and in a generated room larger
+    than the three-table one the longer drives on top (the time grows with the room's side: the
+    tasks' drives cross the room, the grasps and places take what they take)."""
+    from tamma_lerobot.sim.tamma_room.scene import AREA_PER_SUBSCENE_M2, ROOM_HALF_M, generated_tables
+
+    n = generated_tables(layout)
+    if n is None:
+        return float(TASK_SECONDS[task])
+    side_ratio = math.sqrt(n * AREA_PER_SUBSCENE_M2) / (2 * ROOM_HALF_M)
+    return float(TASK_SECONDS[task]) * max(1.0, side_ratio)
 
 
 def instruction(task: dict, specs: dict) -> str:
@@ -141,13 +160,13 @@ class TammaRoomEnv(gym.Env):
         super().__init__()
         if task not in TASK_KINDS:
             raise ValueError(f"env.task={task!r}: use one of {TASK_KINDS}")
-        layout = resolve_layout(task, layout)
+        layout = resolve_layout(task, layout, objects)
         self.task_kind, self.layout = task, layout
         self.scan_size = scan_size(width, height, scan_width, scan_height)
         self.sim = TammaRoomSim(layout=layout, seed=0, width=width, height=height, control_hz=control_hz,
                                 max_render_size=self.scan_size, objects=objects, split=object_split)
         self.objects, self.object_split = objects, object_split
-        self._max_episode_steps = int(episode_length or TASK_SECONDS[task] * control_hz)
+        self._max_episode_steps = int(episode_length or episode_seconds(task, layout) * control_hz)
         self.noise, self.scan_views, self.room_views, self.rig = noise, scan_views, room_views, rig
         self.pose_error = bool(pose_error)
         self.check_feasible = bool(check_feasible)
@@ -389,7 +408,10 @@ class TammaRoomEnv(gym.Env):
 class TammaRoomEnvConfig(EnvConfig):
     """TaMMa's simulated room: ``task`` in pick_place, stack, pour, tidy_up, or long (the paper's
     four-subscene task: pour the shelf bottle into the pot, discard the bottle into the basket, put the
-    sponge into the pot); ``layout`` three_tables (or four_subscenes; the long task's default); ``noise`` turns on the D435-like depth noise of the wrist camera;
+    sponge into the pot); ``layout`` three_tables (or four_subscenes; the long task's default; or
+    ``tables_<n>``, 3 <= n <= 10, a room of 20 m^2 per table whose n tables, their sizes, heights and
+    poses, and its obstacles each seed draws: the paper's 200 m^2 room of 10 subscenes is
+    ``tables_10``; with ``objects=families``); ``noise`` turns on the D435-like depth noise of the wrist camera;
     ``appearance_noise`` lights each room differently and gives the RGB a white balance error and
     sensor noise (``sim.tamma_room.appearance``); ``check_feasible`` redraws a task that no base pose allows (an object no grasp reaches, a
     destination the hand cannot get above; ``sim.tamma_room.oracle.task_infeasible``), and the
@@ -402,7 +424,7 @@ class TammaRoomEnvConfig(EnvConfig):
     of ``object_split``, train or test: disjoint shapes and colours)."""
 
     task: str = "pick_place"
-    layout: str | None = None  # None: four_subscenes for task=long, else three_tables
+    layout: str | None = None  # None: four_subscenes for task=long, else three_tables; tables_<n>: n=3..10
     fps: int = 10
     episode_length: int | None = None
     width: int = 320
@@ -427,9 +449,9 @@ class TammaRoomEnvConfig(EnvConfig):
     def __post_init__(self):
         if self.task not in TASK_KINDS:
             raise ValueError(f"env.task={self.task!r}: use one of {TASK_KINDS}")
-        self.layout = resolve_layout(self.task, self.layout)
-        scan_size(self.width, self.height, self.scan_width, self.scan_height)  # a clear error now, not at reset
         check_objects(self.objects, self.object_split)
+        self.layout = resolve_layout(self.task, self.layout, self.objects)
+        scan_size(self.width, self.height, self.scan_width, self.scan_height)  # a clear error now, not at reset
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),

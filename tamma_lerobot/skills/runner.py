@@ -376,7 +376,8 @@ class TaskRunner:
         pl.clear()
         T_am = self._T_arm_map(base_pose)
         p_arm = np.linalg.inv(T_am)[:3, 3]
-        pl.add_box("floor", (6.0, 6.0, 0.02), T_am @ trans(0.0, 0.0, -0.011))
+        # the floor under the arm (6 m across: more than the arm reaches), wherever in the room it stands
+        pl.add_box("floor", (6.0, 6.0, 0.02), T_am @ trans(p_arm[0], p_arm[1], -0.011))
         for sh in self.collision_shapes():
             owner = sh["owner"]
             if owner == "floor" or (sh["dynamic"] and owner not in detailed):

@@ -8,14 +8,13 @@ from __future__ import annotations
 import numpy as np
 
 from tamma_lerobot.planning.navigation import OccupancyGrid, occupancy_from_points
-from tamma_lerobot.sim.tamma_room.scene import ROOM_HALF_M
 
 
 def sim_base_map(sim) -> OccupancyGrid:
     """The base's occupancy grid of a ``TammaRoomSim``: its static shapes rasterised in the base's
     height band (what a complete mapping run gives), 5 cm cells over the room."""
     shapes = [sh for sh in sim.collision_world() if not sh["dynamic"]]
-    h = ROOM_HALF_M
+    h = sim.room_half
     return occupancy_from_points(shape_points(shapes, spacing=0.025), resolution=0.05, z_min=0.05, z_max=1.9,
                                  bounds=(-h, -h, h, h))
 

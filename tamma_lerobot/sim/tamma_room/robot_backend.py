@@ -24,7 +24,6 @@ from tamma_lerobot.robots.mobile_panda.backends import (
 from tamma_lerobot.robots.mobile_panda.config_mobile_panda import TammaMobilePandaConfig
 from tamma_lerobot.robots.mobile_panda.kinematics import PandaKinematics
 from tamma_lerobot.sim.tamma_room.base_map import sim_base_map, sim_pois
-from tamma_lerobot.sim.tamma_room.scene import ROOM_HALF_M
 from tamma_lerobot.sim.tamma_room.sim import TammaRoomSim
 
 
@@ -103,7 +102,7 @@ class SimMobileBackend(MobileBackend):
         self._s().set_base_velocity(float(v), float(w))
 
     def room_bounds(self, margin: float = 0.0) -> tuple[float, float, float, float]:
-        h = ROOM_HALF_M - margin
+        h = self._s().room_half - margin
         return (-h, -h, h, h)
 
     def base_map(self):

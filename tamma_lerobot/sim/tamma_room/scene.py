@@ -25,6 +25,13 @@ placed "on the way" (often between two subscenes) while the robot's start and ev
 reachable for the base (a grid check), and the objects are shared out over the subscenes and placed on
 their surfaces without overlap at random yaw.
 
+Generated rooms (``tables_<n>``, 3 <= n <= 10, object families only): each seed first draws the room
+itself (``layout_spec``): n tables of drawn length, depth and height, at random poses with every pair
+0.8 m apart, in a square room of ``AREA_PER_SUBSCENE_M2`` per table (``tables_10`` is the paper's
+200 m^2 room of 10 subscenes), with obstacle slots for the fixed rooms' density of boxes and chairs;
+then obstacles and objects as above (``family_room``: the three-table room's objects per table, times
+n). Such a room has a model of its own.
+
 Object families (opt-in, ``sample_family_layout``): the same seed's subscenes and obstacles, then an
 object set drawn from ``tamma_lerobot.sim.tamma_room.families`` (``FAMILY_ROOMS``: instances per category
 and what the long task anchors), shared out by random weights per subscene (the number per table
@@ -443,6 +450,10 @@ class LayoutSpec:
     objects: tuple  # object names
     anchors: dict  # object name -> (subscene, surface) fixed by the layout's long task
     robot_start: tuple  # (x, y, yaw)
+    room_half: float = ROOM_HALF_M  # the inner wall faces are at x, y = +-room_half
+    obstacle_slots: tuple = OBSTACLE_SLOTS  # ObstacleSpec: the model's obstacle bodies
+    n_boxes: tuple = N_BOXES_RANGE  # how many of the slots' boxes a seed puts in the room (inclusive)
+    n_chairs: tuple = N_CHAIRS_RANGE
 
 
 TABLE_JITTER = ((-0.15, 0.15), (-0.15, 0.15), (-math.radians(10), math.radians(10)))
@@ -491,6 +502,93 @@ LAYOUT_SPECS = {
 }
 
 
+# ---- generated rooms: ``tables_<n>`` -------------------------------------------------------------
+#: ``tables_<n>``: a room drawn per seed with n tables (``N_TABLES_RANGE``) of drawn sizes and heights,
+#: in a square room of ``AREA_PER_SUBSCENE_M2`` per table, with obstacles at the fixed layouts' density
+GENERATED_PREFIX = "tables_"
+N_TABLES_RANGE = (3, 10)  # inclusive
+#: the paper's appendix room: about 200 m^2 for 10 subscenes
+AREA_PER_SUBSCENE_M2 = 20.0
+#: side tables (0.6 x 0.5 m) to desks and dining tables (1.4 x 0.9 m), 0.65-0.80 m high: inside what the
+#: Panda reaches from the base at both ends (the fixed layouts' surfaces span 0.42-0.86 m)
+TABLE_LENGTH_RANGE_M, TABLE_DEPTH_RANGE_M, TABLE_HEIGHT_RANGE_M = (0.6, 1.4), (0.5, 0.9), (0.65, 0.80)
+TABLE_RGBA = ((0.62, 0.47, 0.32, 1), (0.85, 0.85, 0.82, 1), (0.42, 0.3, 0.2, 1), (0.55, 0.55, 0.58, 1),
+              (0.75, 0.62, 0.45, 1))
+#: every pair of tables at least the three-table room's 0.8 m apart (the base passes between them), and
+#: each one's nearest within 4 m (a room, not tables scattered along the walls)
+GENERATED_GAP_RANGE_M = (0.8, 4.0)
+GENERATED_WALL_GAP_M = 0.6  # a table's footprint stays this far from the walls (the base gets round it)
+GENERATED_START_GAP_M = 1.0  # and this far from the robot's start
+#: the fixed layouts' obstacle density: 2-3 boxes and 1-2 chairs in 36 m^2
+BOXES_PER_M2 = (2 / 36, 3 / 36)
+CHAIRS_PER_M2 = (1 / 36, 2 / 36)
+
+
+def generated_tables(layout: str) -> int | None:
+    """n of a ``tables_<n>`` layout name, None for a fixed layout; raises on a name that is neither."""
+    if layout in LAYOUT_SPECS:
+        return None
+    head, _, tail = str(layout).partition(GENERATED_PREFIX)
+    lo, hi = N_TABLES_RANGE
+    if head == "" and tail.isdigit() and lo <= int(tail) <= hi:
+        return int(tail)
+    raise ValueError(f"unknown layout {layout!r}: use one of {LAYOUTS} or {GENERATED_PREFIX}<n> with n in {lo}..{hi} "
+                     "(n tables drawn per room; needs objects=families)")
+
+
+def _generated_spec(n: int, rng: np.random.Generator) -> LayoutSpec:
+    """The spec of one ``tables_<n>`` room: the tables' sizes, heights and poses, the room's size and its
+    obstacle slots, all drawn from ``rng``."""
+    half = 0.5 * math.sqrt(n * AREA_PER_SUBSCENE_M2)
+    start = (0.0, -half + 0.8, math.pi / 2)
+    names = [f"table_{i}" for i in range(n)]
+    lo, hi = GENERATED_GAP_RANGE_M
+    for _ in range(500):
+        subs = tuple(SubsceneSpec(nm, "table", (round(float(rng.uniform(*TABLE_LENGTH_RANGE_M)), 3),
+                                                round(float(rng.uniform(*TABLE_DEPTH_RANGE_M)), 3)),
+                                  round(float(rng.uniform(*TABLE_HEIGHT_RANGE_M)), 3),
+                                  TABLE_RGBA[int(rng.integers(len(TABLE_RGBA)))]) for nm in names)
+        poses: dict = {}
+        feet: list = []
+        for s in subs:
+            for _ in range(200):
+                p = rng.uniform(-half, half, 2)
+                yaw = float(rng.uniform(-math.pi / 2, math.pi / 2))
+                F = rect_polygon(p, s.size, yaw)
+                if not _inside_room(F, GENERATED_WALL_GAP_M, half):
+                    continue
+                if convex_gap(F, O._circle(geometry.BASE_RADIUS_M) + np.asarray(start[:2])) < GENERATED_START_GAP_M:
+                    continue
+                if feet and min(convex_gap(F, Q) for Q in feet) < lo:
+                    continue
+                poses[s.name] = (float(p[0]), float(p[1]), yaw)
+                feet.append(F)
+                break
+            else:
+                break
+        if len(poses) < n or _gaps(subs, poses).min(1).max() > hi:
+            continue
+        area = (2 * half) ** 2
+        n_boxes = tuple(max(1, round(r * area)) for r in BOXES_PER_M2)
+        n_chairs = tuple(max(1, round(r * area)) for r in CHAIRS_PER_M2)
+        boxes = [o for o in OBSTACLE_SLOTS if o.kind == "box"]
+        slots = tuple(ObstacleSpec(f"box_{i}", "box", boxes[i % len(boxes)].size) for i in range(n_boxes[1]))
+        slots += tuple(ObstacleSpec(f"chair_{i}", "chair", (0.44, 0.44, 0.90)) for i in range(n_chairs[1]))
+        return LayoutSpec(f"{GENERATED_PREFIX}{n}", subs, poses, {s.name: ((0, 0), (0, 0), (0, 0)) for s in subs},
+                          GENERATED_GAP_RANGE_M, lo, False, (), {}, start, half, slots, n_boxes, n_chairs)
+    raise RuntimeError(f"no arrangement of {n} tables met the gaps {GENERATED_GAP_RANGE_M} m in {500} draws")
+
+
+def layout_spec(layout: str, rng: np.random.Generator | None = None) -> LayoutSpec:
+    """The spec of ``layout``: a fixed one's, or a ``tables_<n>`` room's drawn from ``rng`` (required)."""
+    n = generated_tables(layout)
+    if n is None:
+        return LAYOUT_SPECS[layout]
+    if rng is None:
+        raise ValueError(f"layout {layout!r} is drawn per room: pass the room's rng")
+    return _generated_spec(n, rng)
+
+
 @dataclass(frozen=True)
 class ObjectPlacement:
     subscene: str
@@ -510,6 +608,7 @@ class RoomLayout:
     obstacles: dict  # present obstacles only
     objects: dict  # name -> ObjectPlacement
     robot_start: tuple
+    spec: LayoutSpec | None = None  # the layout's spec (a generated room's own)
 
 
 # ---- sampling -----------------------------------------------------------------------------------
@@ -535,8 +634,8 @@ def subscene_gaps(layout: str, poses: dict) -> dict:
             for i, a in enumerate(specs) for j, b in enumerate(specs) if i < j}
 
 
-def _inside_room(P: np.ndarray, margin: float) -> bool:
-    return bool(np.all(np.abs(P) <= ROOM_HALF_M - margin))
+def _inside_room(P: np.ndarray, margin: float, half: float = ROOM_HALF_M) -> bool:
+    return bool(np.all(np.abs(P) <= half - margin))
 
 
 def _sample_subscenes(spec: LayoutSpec, rng) -> dict:
@@ -548,7 +647,7 @@ def _sample_subscenes(spec: LayoutSpec, rng) -> dict:
             (dxl, dxh), (dyl, dyh), (dal, dah) = spec.jitter[s.name]
             d = rot2(a0) @ [rng.uniform(dxl, dxh), rng.uniform(dyl, dyh)]
             poses[s.name] = (x0 + d[0], y0 + d[1], a0 + rng.uniform(dal, dah))
-        if not all(_inside_room(subscene_footprint(s, poses[s.name]), 0.02) for s in spec.subscenes):
+        if not all(_inside_room(subscene_footprint(s, poses[s.name]), 0.02, spec.room_half) for s in spec.subscenes):
             continue
         G = _gaps(spec.subscenes, poses)
         g = G[np.triu_indices(len(G), 1)] if spec.all_pairs else G.min(1)
@@ -557,8 +656,8 @@ def _sample_subscenes(spec: LayoutSpec, rng) -> dict:
     raise RuntimeError(f"no subscene arrangement of {spec.name!r} met the gap range {spec.gap_range}")
 
 
-def _grid(res: float = 0.05):
-    c = np.arange(-ROOM_HALF_M + res / 2, ROOM_HALF_M, res)
+def _grid(res: float = 0.05, half: float = ROOM_HALF_M):
+    c = np.arange(-half + res / 2, half, res)
     X, Y = np.meshgrid(c, c)  # [iy, ix]
     return X, Y
 
@@ -577,11 +676,12 @@ def base_reachability(spec: LayoutSpec, subscenes: dict, obstacles: dict, res: f
     front only for a shelf/sink) where the base fits and which it can reach from its start pose."""
     from scipy import ndimage
 
-    X, Y = _grid(res)
+    L = spec.room_half
+    X, Y = _grid(res, L)
     occ = np.zeros(X.shape, bool)
     rects = [(subscenes[s.name][:2], s.size, subscenes[s.name][2]) for s in spec.subscenes]
     rects += [(obstacles[o.name][:2], o.size[:2], obstacles[o.name][2])
-              for o in OBSTACLE_SLOTS if o.name in obstacles]
+              for o in spec.obstacle_slots if o.name in obstacles]
     for c, sz, yaw in rects:
         occ |= _rect_distance(X, Y, c, sz, yaw) <= res / 2
     padded = np.pad(occ, 1, constant_values=True)  # the walls
@@ -589,7 +689,7 @@ def base_reachability(spec: LayoutSpec, subscenes: dict, obstacles: dict, res: f
     free = clear >= geometry.BASE_RADIUS_M + 0.02
     labels, _ = ndimage.label(free)
     sx, sy = spec.robot_start[:2]
-    ix, iy = int((sx + ROOM_HALF_M) / res), int((sy + ROOM_HALF_M) / res)
+    ix, iy = int((sx + L) / res), int((sy + L) / res)
     start_label = labels[iy, ix]
     reach = (labels == start_label) & (start_label > 0)
     out = {"start_free": bool(free[iy, ix])}
@@ -600,7 +700,7 @@ def base_reachability(spec: LayoutSpec, subscenes: dict, obstacles: dict, res: f
         if s.kind != "table":  # only in front of it
             lx = math.cos(yaw) * (X - x) + math.sin(yaw) * (Y - y)
             band &= lx > s.size[0] / 2
-        band &= np.all(np.abs(np.stack([X, Y])) < ROOM_HALF_M - geometry.BASE_RADIUS_M, axis=0)
+        band &= np.all(np.abs(np.stack([X, Y])) < L - geometry.BASE_RADIUS_M, axis=0)
         out[s.name] = float((band & reach).sum() / max(int(band.sum()), 1))
     return out
 
@@ -609,14 +709,15 @@ MIN_REACHABLE_FRACTION = 0.5
 
 
 def _sample_obstacles(spec: LayoutSpec, subscenes: dict, rng) -> dict:
-    boxes = [o for o in OBSTACLE_SLOTS if o.kind == "box"]
-    chairs = [o for o in OBSTACLE_SLOTS if o.kind == "chair"]
+    boxes = [o for o in spec.obstacle_slots if o.kind == "box"]
+    chairs = [o for o in spec.obstacle_slots if o.kind == "chair"]
+    L = spec.room_half
     foot = [subscene_footprint(s, subscenes[s.name]) for s in spec.subscenes]
     start = np.asarray(spec.robot_start[:2])
     names = [s.name for s in spec.subscenes]
     for _ in range(100):
-        chosen = boxes[: rng.integers(N_BOXES_RANGE[0], N_BOXES_RANGE[1] + 1)]
-        chosen += chairs[: rng.integers(N_CHAIRS_RANGE[0], N_CHAIRS_RANGE[1] + 1)]
+        chosen = boxes[: rng.integers(spec.n_boxes[0], spec.n_boxes[1] + 1)]
+        chosen += chairs[: rng.integers(spec.n_chairs[0], spec.n_chairs[1] + 1)]
         placed: dict = {}
         polys = []
         for o in chosen:
@@ -628,10 +729,10 @@ def _sample_obstacles(spec: LayoutSpec, subscenes: dict, rng) -> dict:
                     n = rot2(math.pi / 2) @ ((pb - pa) / np.linalg.norm(pb - pa))
                     p = pa + t * (pb - pa) + rng.uniform(-0.6, 0.6) * n
                 else:
-                    p = rng.uniform(-ROOM_HALF_M + 0.4, ROOM_HALF_M - 0.4, 2)
+                    p = rng.uniform(-L + 0.4, L - 0.4, 2)
                 yaw = rng.uniform(-math.pi, math.pi)
                 P = rect_polygon(p, o.size[:2], yaw)
-                if not _inside_room(P, WALL_MARGIN_M):
+                if not _inside_room(P, WALL_MARGIN_M, L):
                     continue
                 if min(convex_gap(P, F) for F in foot) < OBSTACLE_TABLE_GAP_M:
                     continue
@@ -719,13 +820,14 @@ def _sample_objects(spec: LayoutSpec, subscenes: dict, rng) -> dict:
 
 def sample_layout(layout: str, rng: np.random.Generator) -> RoomLayout:
     """Subscene poses, obstacles and object placements for ``layout`` from ``rng``."""
-    if layout not in LAYOUT_SPECS:
-        raise ValueError(f"unknown layout {layout!r}: use one of {LAYOUTS}")
+    if generated_tables(layout) is not None:
+        raise ValueError(f"layout {layout!r} draws its tables per room and holds object families: "
+                         "use objects='families' (--env.objects=families)")
     spec = LAYOUT_SPECS[layout]
     subscenes = _sample_subscenes(spec, rng)
     obstacles = _sample_obstacles(spec, subscenes, rng)
     objs = _sample_objects(spec, subscenes, rng)
-    return RoomLayout(layout, subscenes, obstacles, objs, tuple(spec.robot_start))
+    return RoomLayout(layout, subscenes, obstacles, objs, tuple(spec.robot_start), spec)
 
 
 # ---- object families (opt-in: ``TammaRoomSim(objects="families")``) ----------------------------
@@ -751,6 +853,26 @@ FAMILY_ROOMS = {
         {"bottle": ("shelf", "level_1"), "pot": ("table_a", "top"), "sponge": ("sink", "counter"),
          "basket": ("table_b", "top")}),
 }
+
+
+def family_room(layout: str) -> FamilyRoom:
+    """What a family room of ``layout`` holds: a fixed layout's ``FAMILY_ROOMS`` entry; a ``tables_<n>``
+    room the three-table room's counts per table, times n (at most as many instances of a category as
+    its smaller split's palette has colours, so that instructions can name each; one bottle: the
+    liquid starts in it), no anchors."""
+    from .families import COLOURS
+
+    n = generated_tables(layout)
+    if n is None:
+        return FAMILY_ROOMS[layout]
+    base = FAMILY_ROOMS["three_tables"].counts
+    counts = {}
+    for c, (lo, hi) in base.items():
+        cap = min(len(p) for p in COLOURS[c].values())
+        counts[c] = (1, 1) if c == "bottle" else (min(round(lo * n / 3), cap), min(max(hi, round(hi * n / 3)), cap))
+    return FamilyRoom(counts, {})
+
+
 #: a category's second instance goes to its primary's subscene first this often (a same-category
 #: distractor on one table: the instruction's colour is what tells them apart)
 SAME_TABLE_DISTRACTOR_P = 0.5
@@ -839,16 +961,14 @@ def sample_family_layout(layout: str, rng: np.random.Generator,
     Returns the layout and the specs of the objects placed (those the room's MJCF holds), in order."""
     from . import families
 
-    if layout not in LAYOUT_SPECS:
-        raise ValueError(f"unknown layout {layout!r}: use one of {LAYOUTS}")
-    spec, room = LAYOUT_SPECS[layout], FAMILY_ROOMS[layout]
+    spec, room = layout_spec(layout, rng), family_room(layout)  # a generated room's tables first
     subscenes = _sample_subscenes(spec, rng)
     obstacles = _sample_obstacles(spec, subscenes, rng)
     specs = families.sample_objects(room.counts, rng, split)
     placed = _place_family_objects(spec, room, subscenes, specs, rng)
     kept = {n: s for n, s in specs.items() if n in placed}
     objs = {n: placed[n] for n in kept}
-    return RoomLayout(layout, subscenes, obstacles, objs, tuple(spec.robot_start)), kept
+    return RoomLayout(layout, subscenes, obstacles, objs, tuple(spec.robot_start), spec), kept
 
 
 # ---- MJCF ---------------------------------------------------------------------------------------
@@ -891,8 +1011,8 @@ def _static_body_xml(name: str, geoms, rgba) -> str:
     return "\n".join(lines)
 
 
-def room_xml() -> str:
-    L, t, H = ROOM_HALF_M, WALL_THICKNESS_M, WALL_HEIGHT_M
+def room_xml(half: float = ROOM_HALF_M) -> str:
+    L, t, H = half, WALL_THICKNESS_M, WALL_HEIGHT_M
     walls = [("wall_n", (0, L + t / 2), (L + t, t / 2)), ("wall_s", (0, -L - t / 2), (L + t, t / 2)),
              ("wall_e", (L + t / 2, 0), (t / 2, L)), ("wall_w", (-L - t / 2, 0), (t / 2, L))]
     out = [f'<geom name="floor" type="plane" size="{L + t} {L + t} 0.1" material="floor" class="floor"/>']
@@ -901,22 +1021,26 @@ def room_xml() -> str:
     return "\n    ".join(out)
 
 
-def scene_xml(layout: str, width: int = 640, height: int = 480, objects: dict | None = None) -> str:
+def scene_xml(layout: str, width: int = 640, height: int = 480, objects: dict | None = None,
+              spec: LayoutSpec | None = None) -> str:
     """Complete MJCF of ``layout`` (every pose is set by the simulator at reset) with the layout's
-    catalogue objects, or the specs ``objects`` (name -> ``ObjectSpec``: a family room's set)."""
-    if layout not in LAYOUT_SPECS:
-        raise ValueError(f"unknown layout {layout!r}: use one of {LAYOUTS}")
-    spec = LAYOUT_SPECS[layout]
+    catalogue objects, or the specs ``objects`` (name -> ``ObjectSpec``: a family room's set); ``spec``:
+    a generated room's own (``RoomLayout.spec``)."""
+    if spec is None:
+        if generated_tables(layout) is not None:
+            raise ValueError(f"layout {layout!r} is drawn per room: pass its spec (RoomLayout.spec)")
+        spec = LAYOUT_SPECS[layout]
     r_asset, r_body, r_act = robot_xml(width, height)
     subs = "\n".join(_static_body_xml(s.name, s.geoms(), s.rgba) for s in spec.subscenes)
-    obst = "\n".join(_static_body_xml(o.name, o.geoms(), None) for o in OBSTACLE_SLOTS)
+    obst = "\n".join(_static_body_xml(o.name, o.geoms(), None) for o in spec.obstacle_slots)
     if objects is None:
         cat = O.catalogue()
         objs = "\n".join(object_body_xml(cat[n]) for n in spec.objects)
     else:
         objs = "\n".join(object_body_xml(o) for o in objects.values())
     ca = {g: f'contype="{g}" conaffinity="{AFFINITY[g]}"' for g in AFFINITY}
-    zfar_m, extent = 12.0, 10.0
+    L = spec.room_half
+    zfar_m, extent = max(12.0, 3.0 * L), 10.0  # the room's diagonal from a corner at most
     return f"""<mujoco model="tamma_room_{layout}">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{TIMESTEP_S}" integrator="implicitfast" cone="elliptic" impratio="{IMPRATIO:g}">
@@ -932,10 +1056,10 @@ def scene_xml(layout: str, width: int = 640, height: int = 480, objects: dict | 
   <asset>
     <texture name="floor" type="2d" builtin="checker" rgb1="0.58 0.52 0.46" rgb2="0.50 0.45 0.40" width="256"
              height="256" mark="random" random="0.03" markrgb="0.35 0.32 0.3"/>
-    <material name="floor" texture="floor" texrepeat="12 12"/>
+    <material name="floor" texture="floor" texrepeat="{4 * L:g} {4 * L:g}"/>
     <texture name="wall" type="2d" builtin="flat" rgb1="0.86 0.85 0.80" width="256" height="256" mark="random"
              random="0.02" markrgb="0.6 0.6 0.58"/>
-    <material name="wall" texture="wall" texrepeat="6 2"/>
+    <material name="wall" texture="wall" texrepeat="{2 * L:g} 2"/>
     {r_asset}
   </asset>
   <default>
@@ -966,7 +1090,7 @@ def scene_xml(layout: str, width: int = 640, height: int = 480, objects: dict | 
            castshadow="false"/>
     <light name="fill" directional="true" pos="0 0 3" dir="-0.3 -0.4 -1" diffuse="0.2 0.2 0.2"
            castshadow="false"/>
-    {room_xml()}
+    {room_xml(L)}
     <body name="view_rig" mocap="true" pos="0 0 1.5">
       {camera_xml(VIEW_CAMERA, width, height)}
     </body>

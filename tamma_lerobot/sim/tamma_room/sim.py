@@ -60,9 +60,13 @@ class TammaRoomSim:
                  objects: str = "catalogue", split: str = "train"):
         """``objects``: "catalogue" (every room holds the layout's fixed objects of ``objects.catalogue``;
         one model serves every seed) or "families" (each episode seed draws the room's object set from
-        ``sim.tamma_room.families`` of ``split``, "train" or "test", and the model is rebuilt for it)."""
-        if layout not in S.LAYOUTS:
-            raise ValueError(f"unknown layout {layout!r}: use one of {S.LAYOUTS}")
+        ``sim.tamma_room.families`` of ``split``, "train" or "test", and the model is rebuilt for it).
+        ``layout``: one of ``scene.LAYOUTS``, or ``tables_<n>`` (3 <= n <= 10: each seed draws n tables,
+        their sizes, heights and poses, in a room of 20 m^2 per table; families only)."""
+        n_tables = S.generated_tables(layout)  # raises on an unknown name
+        if n_tables is not None and objects != "families":
+            raise ValueError(f"layout {layout!r} draws its tables per room and holds object families: "
+                             "use objects='families' (--env.objects=families)")
         if not control_hz > 0:
             raise ValueError(f"control_hz must be > 0, got {control_hz}")
         if objects not in OBJECT_SETS:
@@ -70,7 +74,7 @@ class TammaRoomSim:
         if split not in SPLITS:
             raise ValueError(f"unknown split {split!r}: use one of {SPLITS}")
         self.layout_name = layout
-        self.spec = S.LAYOUT_SPECS[layout]
+        self.spec = S.LAYOUT_SPECS.get(layout)  # a generated room's: set at every reset
         self.object_set, self.split = objects, split
         self.width, self.height = int(width), int(height)
         # the offscreen buffer holds the wrist size and any other size render_view(size=) will ask for
@@ -78,8 +82,8 @@ class TammaRoomSim:
             max(self.width, int(max_render_size[0])), max(self.height, int(max_render_size[1])))
         self._dt = 1.0 / float(control_hz)
         self.arm_low, self.arm_high = S.panda_joint_limits()
-        self._sub_specs = {s.name: s for s in self.spec.subscenes}
-        self._obs_specs = {o.name: o for o in S.OBSTACLE_SLOTS}
+        if self.spec is not None:
+            self._use_spec(self.spec)
 
         self._by_size: dict[tuple[int, int], mujoco.Renderer] = {}  # (width, height) -> its renderer
         self._renderers: list = []
@@ -98,6 +102,17 @@ class TammaRoomSim:
         self.episode_seed: int | None = None
         self.room: S.RoomLayout | None = None
         self.reset(seed)
+
+    def _use_spec(self, spec: S.LayoutSpec) -> None:
+        """The room's subscenes and obstacle slots (a generated room has its own)."""
+        self.spec = spec
+        self._sub_specs = {s.name: s for s in spec.subscenes}
+        self._obs_specs = {o.name: o for o in spec.obstacle_slots}
+
+    @property
+    def room_half(self) -> float:
+        """The room's inner wall faces are at x, y = +-room_half (m)."""
+        return float(self.spec.room_half)
 
     def _use_objects(self, specs: dict, xml: str) -> None:
         """Make the model of ``xml`` (holding the objects ``specs``) the simulator's, with every index
@@ -197,9 +212,11 @@ class TammaRoomSim:
         rng = np.random.default_rng(self.episode_seed)
         if self.object_set == "families":
             self.room, specs = S.sample_family_layout(self.layout_name, rng, self.split)
-            self._use_objects(specs, S.scene_xml(self.layout_name, *self._buffer_size, objects=specs))
+            self._use_spec(self.room.spec)
+            self._use_objects(specs, S.scene_xml(self.layout_name, *self._buffer_size, objects=specs,
+                                                 spec=self.room.spec))
             prim = S.primaries(specs)
-            self.anchored_objects = {c: prim[c] for c in S.FAMILY_ROOMS[self.layout_name].anchors if c in prim}
+            self.anchored_objects = {c: prim[c] for c in S.family_room(self.layout_name).anchors if c in prim}
         else:
             self.room = S.sample_layout(self.layout_name, rng)
         m, d = self.model, self.data
@@ -207,7 +224,7 @@ class TammaRoomSim:
         for name, (x, y, yaw) in self.room.subscenes.items():
             d.mocap_pos[self._mocap[name]] = (x, y, 0.0)
             d.mocap_quat[self._mocap[name]] = _yaw_quat(yaw)
-        for k, o in enumerate(S.OBSTACLE_SLOTS):
+        for k, o in enumerate(self.spec.obstacle_slots):
             mid = self._mocap[o.name]
             if o.name in self.room.obstacles:
                 x, y, yaw = self.room.obstacles[o.name]

@@ -481,6 +481,10 @@ def test_perception_caches_semantics_as_data_and_ignores_an_old_pickle(tmp_path)
     first.load_scan({"views": views})
     (npz,) = cache.glob("semantics_*.npz")
     assert first.report["semantics_cached"] is False and len(first.semantics.instances) > 0
+    # the report says how big the scan was and what building from it took
+    assert first.report["scan"] == {"views": len(views), "pixels": len(views) * 96 * 72,
+                                    "mb": round(len(views) * 96 * 72 * (3 + 4) / 2**20, 1)}
+    assert first.report["build_s"]["semantics"] > 0 and first.report["peak_rss_mb"] > 100
     again = Perception(TammaConfig(cache_dir=str(cache)))
     again.load_scan({"views": views})
     assert again.report["semantics_cached"] is True

@@ -24,6 +24,7 @@ import copy
 import json
 import logging
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +59,18 @@ def trust_fine_pose(coarse_centre, fine_centre, score: float, max_shift_m: float
         max_shift_m, min_score = min(max_shift_m, WALLED_MAX_SHIFT_M), max(min_score, WALLED_MIN_SCORE)
     shift = float(np.linalg.norm(np.asarray(fine_centre, float)[:2] - np.asarray(coarse_centre, float)[:2]))
     return shift <= max_shift_m or float(score) >= min_score
+
+
+def _peak_rss_mb() -> float | None:
+    """The process's peak resident set size (MB; None where the platform does not say)."""
+    try:
+        import resource
+        import sys
+
+        kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        return round(kb / (2**20 if sys.platform == "darwin" else 2**10), 1)  # bytes on macOS, kB on Linux
+    except (ImportError, OSError):
+        return None
 
 
 def _obj_name(inst) -> str:
@@ -191,6 +204,10 @@ class Perception:
             views = views_from_dataset(self.cfg.scan_root)
         # copies: registration corrects their camera poses, and the scan's own views stay as recorded
         self.views = validate_views([copy.copy(v) for v in views])
+        # the scan's size (what a recording of it holds): views, pixels, megabytes of colour and depth
+        self.report["scan"] = {"views": len(self.views), "pixels": int(sum(v.depth.size for v in self.views)),
+                               "mb": round(sum(v.rgb.nbytes + v.depth.nbytes for v in self.views) / 2**20, 1)}
+        t_scan = time.perf_counter()
         cache = Path(self.cfg.cache_dir).expanduser()
         cache.mkdir(parents=True, exist_ok=True)
         spread = float(self.cfg.station_spread_m)
@@ -219,10 +236,15 @@ class Perception:
         self.report["registration"] = {k: v for k, v in reg.items() if k not in ("corrections_T", "corrections")}
         seen = [*self.semantics.instances, *getattr(self.semantics, "tentative", [])]
         self.names = {i.id: _obj_name(i) for i in seen}
+        t_sem = time.perf_counter()
         self.memory = SceneMemory.build_or_load(self.views, cache, labels=self.semantics.instance_images,
                                                 instance_names=self.names)
         self.report["memory_cached"] = bool(self.memory.from_cache)
         self.report["n_gaussians"] = int(self.memory.n_gaussians)
+        # wall seconds of the semantics (segmentation, completion, registration, fusion) and of the
+        # Gaussian memory, each 0-ish when cached; the process's peak resident memory so far
+        self.report["build_s"] = {"semantics": round(t_sem - t_scan, 2), "memory": round(time.perf_counter() - t_sem, 2)}
+        self.report["peak_rss_mb"] = _peak_rss_mb()
         for sub in sorted({v.subscene for v in self.views if v.subscene and v.subscene != "room"}):
             pts = []
             for v in self.views:

@@ -112,3 +112,104 @@ def test_locate_in_view_says_when_nothing_is_there(room_sim):
     blank = RGBDView(view.rgb, np.zeros_like(view.depth), view.T_map_cam, view.intrinsics)
     with pytest.raises(LookError, match="depth is empty"):
         locate_in_view(blank, o["category"], o["colour"], empty, o["size"], float(t["height"]), SPREAD)
+
+
+# ---- objects the wrist camera returns no depth on: the glass bottle ------------------------------
+def _clear(sim, names) -> None:
+    """Put objects on the floor far from the tables (out of every look's search radius)."""
+    for k, n in enumerate(names):
+        T = np.eye(4)
+        T[:3, 3] = [0.3 * k, 0.0, 0.0]
+        sim.teleport_object(n, T)
+
+
+def _belief_off(o, rng, dist_m: float = 0.03) -> np.ndarray:
+    a = rng.uniform(0.0, 2 * math.pi)
+    return np.asarray(o["centre"], float) + [dist_m * math.cos(a), dist_m * math.sin(a), 0.0]
+
+
+def _bottle_depth_fraction(sim, view) -> float:
+    """Of the bottle's pixels (ground-truth segmentation), the fraction the noisy depth kept."""
+    from tamma_lerobot.sim.tamma_room.sensor_noise import material_mask
+
+    m = material_mask(sim, view.T_map_cam, ["bottle"])
+    assert m.sum() > 300  # it is in view, and large
+    return float((view.depth[m] > 0).mean())
+
+
+def test_locate_in_view_completes_a_glass_bottle_the_wrist_camera_returns_no_depth_on(room_sim):
+    sim = room_sim("three_tables", seed=3, width=160, height=120)
+    tables = {t["name"]: t for t in sim.ground_truth_tables()}
+    _clear(sim, ["toy_car", "duck"])  # the bottle's neighbours: here it stands alone within the radius
+    o = next(o for o in sim.ground_truth_objects() if o["name"] == "bottle")
+    assert o["category"] == "bottle" and o["colour"] == "green"
+    base, z = _base_beside(o, tables), float(o["T_map_obj"][2, 3])
+    rng = np.random.default_rng(11)
+    for T in [look_poses(o["centre"], base)[i] for i in (0, 4, 13)]:
+        view = _view(sim, T, rng)
+        assert _bottle_depth_fraction(sim, view) < 0.1  # clear glass: a D435 returns almost nothing
+        # the scan's segmenter finds the hole with nothing of depth beside it (it once looked for holes
+        # only next to a measured object)
+        from tamma_lerobot.perception.segmentation.classical import ClassicalSegmenter
+
+        assert any(m.meta.get("depth_hole") for m in ClassicalSegmenter().segment(view).masks)
+        believed = _belief_off(o, rng)
+        before = view.depth.copy()
+        est, seen = locate_in_view(view, "bottle", "green", believed, o["size"], z, SPREAD)
+        err = float(np.hypot(*(est.T_map_obj[:2, 3] - o["T_map_obj"][:2, 3])))
+        assert err < 0.015, (err, seen)
+        assert seen["completed"] and seen["filled_px"] > 300 and seen["colour_match"], seen
+        assert np.array_equal(view.depth, before)  # the caller's view keeps its measured depth
+        # the same view without the completion: nothing with depth stands there
+        with pytest.raises(LookError, match="nothing stands within"):
+            locate_in_view(view, "bottle", "green", believed, o["size"], z, SPREAD, complete_holes=False)
+
+
+def test_the_bottles_completed_hole_wins_over_a_neighbour_of_another_colour(room_sim):
+    sim = room_sim("three_tables", seed=3, width=160, height=120)
+    tables = {t["name"]: t for t in sim.ground_truth_tables()}
+    gt = {o["name"]: o for o in sim.ground_truth_objects()}
+    o, car = gt["bottle"], gt["toy_car"]  # the red toy car stands 14 cm from the bottle
+    assert np.hypot(*(np.asarray(o["centre"][:2]) - car["centre"][:2])) < SPREAD + 0.05
+    base, z = _base_beside(o, tables), float(o["T_map_obj"][2, 3])
+    rng = np.random.default_rng(5)
+    view = _view(sim, look_poses(o["centre"], base)[0], rng)
+    believed = _belief_off(o, rng)
+    est, seen = locate_in_view(view, "bottle", "green", believed, o["size"], z, SPREAD)
+    assert seen["completed"] and seen["colour_match"], seen
+    assert np.hypot(*(est.T_map_obj[:2, 3] - o["T_map_obj"][:2, 3])) < 0.015
+    # without the completion the only thing with depth there is the car: the look would take it
+    est, seen = locate_in_view(view, "bottle", "green", believed, o["size"], z, SPREAD, complete_holes=False)
+    assert not seen["completed"] and not seen["colour_match"], seen
+    assert np.hypot(*(est.T_map_obj[:2, 3] - o["T_map_obj"][:2, 3])) > 0.05
+
+
+def test_a_hole_the_bottle_cannot_explain_or_an_empty_table_is_no_bottle(room_sim):
+    import cv2
+
+    sim = room_sim("three_tables", seed=3, width=160, height=120)
+    tables = {t["name"]: t for t in sim.ground_truth_tables()}
+    o = next(o for o in sim.ground_truth_objects() if o["name"] == "bottle")
+    _clear(sim, ["toy_car", "duck", "bottle"])  # the table where the bottle stood is bare
+    base, z = _base_beside(o, tables), float(o["T_map_obj"][2, 3])
+    rng = np.random.default_rng(7)
+    view = _view(sim, look_poses(o["centre"], base)[0], rng)
+    believed = _belief_off(o, rng)
+    with pytest.raises(LookError, match="nothing stands within .* no depth hole stands there") as err:
+        locate_in_view(view, "bottle", "green", believed, o["size"], z, SPREAD)
+    assert "\n" not in str(err.value)
+    # a hole of a low wide box (18 x 4 x 4 cm, glass) standing where the bottle was: not a bottle's shape
+    Tinv, K = np.linalg.inv(view.T_map_cam), view.intrinsics
+    c = np.asarray(o["centre"], float)
+    corners = np.array([[c[0] + sx * 0.09, c[1] + sy * 0.02, z + h] for sx in (-1, 1) for sy in (-1, 1)
+                        for h in (0.0, 0.04)])
+    pc = corners @ Tinv[:3, :3].T + Tinv[:3, 3]
+    uv = np.stack([K.fx * pc[:, 0] / pc[:, 2] + K.cx, K.fy * pc[:, 1] / pc[:, 2] + K.cy], 1)
+    hole = np.zeros(view.depth.shape, np.uint8)
+    cv2.fillConvexPoly(hole, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
+    depth = view.depth.copy()
+    depth[hole.astype(bool)] = 0.0
+    boxed = RGBDView(view.rgb, depth, view.T_map_cam, view.intrinsics)
+    with pytest.raises(LookError, match=r"explains no depth hole there: silhouette IoU 0\.\d+ < 0\.6") as err:
+        locate_in_view(boxed, "bottle", "green", believed, o["size"], z, SPREAD)
+    assert "\n" not in str(err.value)

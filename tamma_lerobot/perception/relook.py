@@ -16,13 +16,30 @@ the arm's motions carry, so the pose it finds is the one the arm must reach.
 3. Their connected image regions are the candidates (an object the view sees whole is one region;
    a neighbour is another). The region whose colour name matches ``colour`` and whose centroid lies
    nearest the believed centre wins; without a colour match, the nearest.
-4. ``pose.estimate_pose`` fits the category template to that region with the view's depth
-   (visibility and free-space terms included) on the re-measured support plane.
+4. **Objects without depth** (a clear glass bottle: a D435 returns ~3 % of its pixels): when no region
+   matches the colour, or the matching ones hold less than ``ALMOST_NO_DEPTH`` of the pixels the
+   object should cover at that distance, the view's depth holes are looked at as the scan does: the
+   classical segmenter's depth-hole masks (missing depth standing on a support plane, the support
+   measured on both sides: ``segmentation.classical.depth_hole_objects``) whose centroid lies within
+   the search radius of the believed centre projected into the image, those of the believed colour
+   first, then the nearest. The first whose depth the shape prior completes
+   (``semantics.complete_depth_holes`` with ``make_completer("shape_prior")`` and the believed
+   category: template silhouette IoU >= 0.6, no fallback, filled only inside the template's surface
+   and where depth was missing; on a copy, the caller's view keeps its depth) replaces the regions:
+   its completed pixels are the mask of step 5. A hole the category's shape does not explain leaves
+   the regions as they were (without any, the ``LookError`` says why). An object seen with its depth
+   is found exactly as without this step.
+5. ``pose.estimate_pose`` fits the category template to that region with the view's depth
+   (visibility and free-space terms included) on the re-measured support plane. A completed hole is
+   fitted on its completed depth at the template's own size: the hole's outline holds the camera's
+   edge dropout around the glass, so the size the prior gives it is too large, and no measurement.
 
 Raises ``LookError`` (a ``PoseError``) with the cause when the view holds nothing that can be it.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -31,6 +48,10 @@ from tamma_lerobot.perception.pose import PoseError, PoseEstimate, estimate_pose
 CLEARANCE_M = 0.008  # above the support: the table's own depth noise at 0.4 m stays below
 SUPPORT_BAND_M = 0.03  # pixels this close to the believed support height measure the support
 MIN_REGION_PX = 25  # smaller regions are speckle, not an object at 0.3-0.5 m
+#: a colour-matched region with less than this fraction of the object's expected image area is
+#: "almost no depth": the few returns a D435 keeps on glass, not the object seen
+ALMOST_NO_DEPTH = 0.2
+HOLE_MIN_IOU = 0.6  # the scan's acceptance rule for a completed hole (semantics.complete_depth_holes)
 
 
 class LookError(PoseError):
@@ -38,11 +59,14 @@ class LookError(PoseError):
 
 
 def locate_in_view(view, category: str, colour: str | None, centre, size, support_z: float,
-                   radius_m: float) -> tuple[PoseEstimate, dict]:
+                   radius_m: float, complete_holes: bool = True) -> tuple[PoseEstimate, dict]:
     """Find the object in ``view`` (``rgb`` (H, W, 3) uint8, ``depth`` (H, W) m, ``intrinsics``,
     ``T_map_cam``) near the believed ``centre`` (map, its bounding box's centre) with believed ``size``
-    (x, y, z), standing on ``support_z``, at most ``radius_m`` away (module docstring). Returns the
-    pose estimate and what was seen (``n_regions``, ``colour_match``, ``support_z``, ``pixels``)."""
+    (x, y, z), standing on ``support_z``, at most ``radius_m`` away (module docstring).
+    ``complete_holes``: look for it in the view's depth holes when its depth is missing (step 4).
+    Returns the pose estimate and what was seen (``n_regions``, ``colour_match``, ``colour_seen``,
+    ``support_z``, ``pixels``, ``completed``: whether the depth came from the shape prior, and
+    ``filled_px``: how many pixels it filled). ``view`` itself is never modified."""
     import cv2
 
     from tamma_lerobot.geometry.pointcloud import depth_to_points
@@ -55,7 +79,8 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
         raise LookError(f"wrist view: rgb {rgb.shape[:2]} and depth {(H, W)} differ: pass aligned images")
     if not (depth > 0).any():
         raise LookError("wrist view: the depth is empty (camera covered, or too close to the object)")
-    P, ok = depth_to_points(depth, view.intrinsics, depth_unit="m", T_base_cam=np.asarray(view.T_map_cam, float))
+    T_map_cam = np.asarray(view.T_map_cam, float)
+    P, ok = depth_to_points(depth, view.intrinsics, depth_unit="m", T_base_cam=T_map_cam)
     P, ok = np.asarray(P).reshape(H, W, 3), np.asarray(ok).reshape(H, W)
     c = np.asarray(centre, float)
     half = 0.5 * float(np.hypot(size[0], size[1]))
@@ -75,13 +100,99 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
         d = float(np.hypot(*(np.median(pts[:, :2], 0) - c[:2])))
         name = colour_name(colour_scores(rgb[m].reshape(-1, 3).astype(np.uint8)))
         regions.append((name == colour if colour else True, d, m, name))
-    if not regions:
-        raise LookError(f"nothing stands within {radius_m + half:.2f} m of the believed {colour or ''} {category} "
-                        "in the wrist view")
     matches = [r for r in regions if r[0]]
-    match, dist, mask, seen_colour = min(matches or regions, key=lambda r: r[1])
+    hole, why_hole = None, ""
+    if complete_holes and (not matches or max(int(r[2].sum()) for r in matches)
+                           < ALMOST_NO_DEPTH * _expected_px(view.intrinsics, T_map_cam, c, size)):
+        hole, why_hole = _complete_hole_near(view, depth, category, colour, c, radius_m + half)
+    if hole is not None:
+        mask, depth, filled, match, seen_colour = hole
+    elif not regions:
+        raise LookError(f"nothing stands within {radius_m + half:.2f} m of the believed {colour or ''} "
+                        f"{category} in the wrist view{why_hole}")
+    else:
+        match, dist, mask, seen_colour = min(matches or regions, key=lambda r: r[1])
+        filled = 0
     plane = np.array([0.0, 0.0, 1.0, -z_support])
+    # a completed hole's size is no measurement: its outline holds the D435's edge dropout and stereo
+    # shadow (2-4 px at 0.4 m), so the prior's template is ~30 % wide and its centre behind the glass;
+    # the front surface, anchored at the foot, is right (the room's bottle: median error 11 -> 5.6 mm)
     est = estimate_pose(category=category, depth=depth, intrinsics=view.intrinsics,
-                        T_map_cam=np.asarray(view.T_map_cam, float), mask=mask, plane=plane)
+                        T_map_cam=T_map_cam, mask=mask, plane=plane, estimate_size=hole is None)
     return est, {"n_regions": len(regions), "colour_match": bool(match), "colour_seen": seen_colour,
-                 "support_z": round(z_support, 4), "pixels": int(mask.sum())}
+                 "support_z": round(z_support, 4), "pixels": int(mask.sum()),
+                 "completed": hole is not None, "filled_px": int(filled)}
+
+
+def _expected_px(intr, T_map_cam: np.ndarray, centre: np.ndarray, size) -> float:
+    """Roughly how many pixels the object covers seen from the camera: its side (widest footprint
+    extent by height) at the centre's depth; an underestimate, since the top shows too."""
+    z = float((np.linalg.inv(T_map_cam) @ np.r_[centre[:3], 1.0])[2])
+    if z <= 0.05:
+        return 0.0
+    return float(max(size[0], size[1]) * size[2] * intr.fx * intr.fy / z**2)
+
+
+def _depth_holes(view, reasons: list) -> list:
+    """The classical segmenter's depth-hole masks of ``view`` (the scan's segmenter and parameters:
+    ``depth_hole_objects`` on its support planes). ``reasons`` gets ``(image centre or None, why)`` for
+    each hole turned down (None: none could be looked for)."""
+    from tamma_lerobot.perception.segmentation.classical import ClassicalSegmenter
+
+    seg = ClassicalSegmenter()
+    out = seg.segment(view)
+    if not out.planes:
+        reasons.append((None, "no support plane in view"))
+        return []
+    reasons += [((x + w / 2, y + h / 2), why) for x, y, w, h, why in seg.last_hole_reasons]
+    return [m for m in out.masks if m.meta.get("depth_hole")]
+
+
+def _complete_hole_near(view, depth: np.ndarray, category: str, colour: str | None, centre: np.ndarray,
+                        reach_m: float) -> tuple[tuple | None, str]:
+    """Step 4 of the module docstring: the depth hole near the believed centre that the category's
+    shape prior completes. Returns ``((mask, completed depth, pixels filled, colour match, colour
+    name), "")``, or ``(None, why)`` with ``why`` a clause for the ``LookError``."""
+    from tamma_lerobot.perception.depth_completion import make_completer
+    from tamma_lerobot.perception.segmentation.base import ViewSegmentation
+    from tamma_lerobot.perception.semantics import complete_depth_holes
+    from tamma_lerobot.perception.views import RGBDView
+
+    intr = view.intrinsics
+    T = np.asarray(view.T_map_cam, float)
+    p = np.linalg.inv(T) @ np.r_[centre[:3], 1.0]
+    if p[2] <= 0.05:
+        return None, " (its believed centre is behind the camera)"
+    u0, v0 = intr.fx * p[0] / p[2] + intr.cx, intr.fy * p[1] / p[2] + intr.cy
+    r_px = reach_m * intr.fx / p[2]  # the search radius at the centre's depth
+    probe = RGBDView(np.asarray(view.rgb), depth, T, intr)
+    reasons: list = []
+    holes = []
+    for m in _depth_holes(probe, reasons):
+        ys, xs = np.nonzero(m.mask)
+        d_px = float(np.hypot(xs.mean() - u0, ys.mean() - v0))
+        if d_px <= r_px:
+            holes.append((m.colour == colour if colour else True, d_px, m))
+    if not holes:
+        # the cause for the turned-down hole nearest the believed centre, if one was near
+        near = [(0.0 if uv is None else float(np.hypot(uv[0] - u0, uv[1] - v0)), why) for uv, why in reasons]
+        near = [n for n in near if n[0] <= r_px]
+        return None, (f" (and no depth hole stands there: the nearest is turned down, {min(near)[1]})"
+                      if near else " (and no depth hole stands there)")
+    completer = make_completer("shape_prior")
+    why = []
+    for match, _, m in sorted(holes, key=lambda h: (not h[0], h[1])):
+        one = RGBDView(probe.rgb, depth.copy(), T, intr)  # complete_depth_holes fills in place
+        completer.last_report = {}
+        as_believed = ViewSegmentation([dataclasses.replace(m, category=category)], [])  # not its shape guess
+        fills = complete_depth_holes([one], [as_believed], completer, min_iou=HOLE_MIN_IOU)
+        rep = completer.last_report
+        if not fills:
+            # the acceptance rule's own terms (the completer's fallback names its lower min_iou)
+            why.append(f"silhouette IoU {rep['iou']:.2f} < {HOLE_MIN_IOU}" if "iou" in rep
+                       else rep.get("fallback") or "completion failed")
+            continue
+        prior = rep.get("prior_mask")
+        mask = (m.mask if prior is None else prior) & (np.asarray(one.depth) > 0)
+        return (mask, np.asarray(one.depth, np.float32), int(fills[0][1].size), match, m.colour), ""
+    return None, f" (and the {category}'s shape prior explains no depth hole there: {'; '.join(why)})"

@@ -501,6 +501,8 @@ class ClassicalSegmenter(Segmenter):
             min_pixels=max(100, int(self.min_plane_pixels * scale)),
         )
         out = ViewSegmentation([], planes, self.name, True)
+        #: the depth holes this view's segmentation turned down: (x, y, w, h, why) image boxes
+        self.last_hole_reasons: list = []
         if not planes:
             out.time_s = time.perf_counter() - t0
             return out
@@ -534,16 +536,26 @@ class ClassicalSegmenter(Segmenter):
             best_h.ravel()[idx] = hh.ravel()[idx]
             best_p.ravel()[idx] = k
         obj = best_p >= 0
-        if not obj.any():
+        min_px = max(8, int(self.min_pixels * scale))
+
+        def finish() -> ViewSegmentation:
+            if self.depth_holes:  # glass: holes in the depth, also where nothing with depth stands
+                taken = np.zeros((H, W), bool)
+                for m in out.masks:
+                    taken |= m.mask
+                out.masks += depth_hole_objects(view, depth, planes, inliers, taken, min_px=min_px, backend=self.name,
+                                                reasons=self.last_hole_reasons)
             out.time_s = time.perf_counter() - t0
             return out
+
+        if not obj.any():
+            return finish()
         idx = np.flatnonzero(obj.ravel())
         pts = P.reshape(-1, 3)[idx]
         depth_med = float(np.median(depth.ravel()[idx]))
         eps = max(self.eps_m, self.eps_px * depth_med / float(intr.fx))
         lab = cluster_points(pts, eps, min(self.voxel_m, eps / 2.5))
         rgb = np.asarray(view.rgb).reshape(-1, 3)
-        min_px = max(8, int(self.min_pixels * scale))
         order = np.argsort(lab, kind="stable")
         uk, start, counts = np.unique(lab[order], return_index=True, return_counts=True)
         for s0, cnt in zip(start, counts, strict=True):
@@ -579,13 +591,7 @@ class ClassicalSegmenter(Segmenter):
                     {"backend": self.name, "border": border, "plane": pk, "shape": feat},
                 )
             )
-        if self.depth_holes:
-            taken = np.zeros((H, W), bool)
-            for m in out.masks:
-                taken |= m.mask
-            out.masks += depth_hole_objects(view, depth, planes, inliers, taken, min_px=min_px, backend=self.name)
-        out.time_s = time.perf_counter() - t0
-        return out
+        return finish()
 
 
 def depth_hole_objects(view, depth, planes, inliers, taken, *, min_px: int = 10, hole_frac: float = 0.6,

@@ -184,7 +184,8 @@ class PerceivedWorld:
     def look(self, name: str, view) -> dict:
         """Find ``name`` in the wrist ``view`` and move its believed position there (module
         docstring). Returns what the look found: ``found``, ``moved_mm`` (xy), ``score``, ``n_points``,
-        the region's colour, or ``why_not``. A fit poorer than ``look_min_score`` or a shift beyond
+        the region's colour, whether its depth was completed (``completed``: glass, ``filled_px``), or
+        ``why_not``. A fit poorer than ``look_min_score`` or a shift beyond
         ``look_radius_m`` leaves the belief as it was."""
         from tamma_lerobot.perception.pose import PoseError
         from tamma_lerobot.perception.relook import locate_in_view

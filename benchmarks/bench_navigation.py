@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import re
 import statistics
 import time
 from pathlib import Path
@@ -36,30 +35,11 @@ import numpy as np
 import scipy
 from scipy import ndimage
 
+from docsection import cpu_class, cpu_line, write_section
 from tamma_lerobot.planning import navigation
 from tamma_lerobot.planning.navigation import BASE_RADIUS_M, OccupancyGrid, plan_path
 
 WEIGHT, SCALE_M = 1.0, 0.25  # plan_path's defaults
-
-
-def cpu_line() -> str:
-    """Model, logical CPUs and the SIMD flags that decide how fast compiled code runs here."""
-    info = Path("/proc/cpuinfo")
-    text = info.read_text() if info.exists() else ""
-    model = re.search(r"model name\s*:\s*(.*)", text)
-    flags_line = re.search(r"^flags\s*:\s*(.*)$", text, re.M)
-    flags = set(flags_line.group(1).split()) if flags_line else set()
-    have = ", ".join(f"{f} {'yes' if f in flags else 'no'}" for f in ("avx2", "avx512f", "amx_tile"))
-    name = model.group(1).strip() if model else platform.processor()
-    return f"{name}, {os.cpu_count()} logical CPUs; {have}"
-
-
-def cpu_class() -> str:
-    """The SIMD class that decides how fast compiled code runs: amx, avx512, avx2 or base."""
-    info = Path("/proc/cpuinfo")
-    m = re.search(r"^flags\s*:\s*(.*)$", info.read_text() if info.exists() else "", re.M)
-    flags = set(m.group(1).split()) if m else set()
-    return next((c for c, f in (("amx", "amx_tile"), ("avx512", "avx512f"), ("avx2", "avx2")) if f in flags), "base")
 
 
 def random_boxes_grid(n: int, rng) -> OccupancyGrid:
@@ -160,8 +140,6 @@ def main() -> None:
     text = "\n".join(lines)
     print(text)
     if not args.no_doc:
-        from docsection import write_section
-
         write_section(f"bench_navigation_{cpu_class()}", text)
 
 

@@ -54,6 +54,23 @@ def test_generated_room_geometry(n):
     assert len(sizes) == 4 * n  # every table of every room its own size and height
 
 
+def test_the_varying_layout_draws_three_to_six_tables():
+    """``tables``: the number of tables is drawn per seed in 3..6 (every count turns up in 24 seeds), the
+    room's size and its objects follow that number, and a seed is its room."""
+    seen = set()
+    for seed in range(24):
+        room, specs = S.sample_family_layout("tables", np.random.default_rng(seed), "train")
+        n = len(room.subscenes)
+        seen.add(n)
+        assert room.spec.room_half == pytest.approx(0.5 * math.sqrt(n * S.AREA_PER_SUBSCENE_M2))
+        assert room.spec.name == f"tables_{n}"
+        hi = sum(h for _, h in S.family_room("tables", room.spec).counts.values())
+        assert len(specs) <= hi
+        again, _ = S.sample_family_layout("tables", np.random.default_rng(seed), "train")
+        assert again.subscenes == room.subscenes
+    assert seen == {3, 4, 5, 6}
+
+
 def test_generated_room_object_counts_scale_with_tables():
     """A 10-table room's ranges are the three-table room's per table times ten, capped by the palettes
     (every instance of a category has its own colour); one bottle; no anchors."""
@@ -110,6 +127,8 @@ def test_generated_layout_errors():
 
     with pytest.raises(ValueError, match="objects='families'"):
         TammaRoomSim("tables_3", width=W, height=H)
+    assert S.generated_tables("tables_7") == (7, 7) and S.generated_tables("tables") == (3, 6)
+    assert S.generated_tables("three_tables") is None
     for bad in ("tables_11", "tables_2", "tables_x", "four_tables"):
         with pytest.raises(ValueError, match="tables_<n> with n in 3..10"):
             S.generated_tables(bad)
@@ -121,3 +140,4 @@ def test_generated_layout_errors():
     assert episode_seconds("pick_place", "three_tables") == 240
     assert episode_seconds("pick_place", "tables_10") == pytest.approx(240 * math.sqrt(200) / 6)
     assert episode_seconds("pick_place", "tables_3") == 240 * math.sqrt(60) / 6
+    assert episode_seconds("stack", "tables") == episode_seconds("stack", "tables_6")  # its largest room

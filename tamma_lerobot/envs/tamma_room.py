@@ -81,9 +81,10 @@ def episode_seconds(task: str, layout: str) -> float:
     tasks' drives cross the room, the grasps and places take what they take)."""
     from tamma_lerobot.sim.tamma_room.scene import AREA_PER_SUBSCENE_M2, ROOM_HALF_M, generated_tables
 
-    n = generated_tables(layout)
-    if n is None:
+    counts = generated_tables(layout)
+    if counts is None:
         return float(TASK_SECONDS[task])
+    n = counts[1]  # the largest room the layout draws
     side_ratio = math.sqrt(n * AREA_PER_SUBSCENE_M2) / (2 * ROOM_HALF_M)
     return float(TASK_SECONDS[task]) * max(1.0, side_ratio)
 
@@ -411,7 +412,8 @@ class TammaRoomEnvConfig(EnvConfig):
     sponge into the pot); ``layout`` three_tables (or four_subscenes; the long task's default; or
     ``tables_<n>``, 3 <= n <= 10, a room of 20 m^2 per table whose n tables, their sizes, heights and
     poses, and its obstacles each seed draws: the paper's 200 m^2 room of 10 subscenes is
-    ``tables_10``; with ``objects=families``); ``noise`` turns on the D435-like depth noise of the wrist camera;
+    ``tables_10``; or ``tables``: 3-6 tables, their number drawn per seed too; with
+    ``objects=families``); ``noise`` turns on the D435-like depth noise of the wrist camera;
     ``appearance_noise`` lights each room differently and gives the RGB a white balance error and
     sensor noise (``sim.tamma_room.appearance``); ``check_feasible`` redraws a task that no base pose allows (an object no grasp reaches, a
     destination the hand cannot get above; ``sim.tamma_room.oracle.task_infeasible``), and the
@@ -424,7 +426,7 @@ class TammaRoomEnvConfig(EnvConfig):
     of ``object_split``, train or test: disjoint shapes and colours)."""
 
     task: str = "pick_place"
-    layout: str | None = None  # None: four_subscenes for task=long, else three_tables; tables_<n>: n=3..10
+    layout: str | None = None  # None: four_subscenes for task=long, else three_tables; tables_<n> (n=3..10); tables
     fps: int = 10
     episode_length: int | None = None
     width: int = 320

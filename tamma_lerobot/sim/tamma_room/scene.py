@@ -524,16 +524,24 @@ BOXES_PER_M2 = (2 / 36, 3 / 36)
 CHAIRS_PER_M2 = (1 / 36, 2 / 36)
 
 
-def generated_tables(layout: str) -> int | None:
-    """n of a ``tables_<n>`` layout name, None for a fixed layout; raises on a name that is neither."""
+#: ``tables``: the number of tables drawn per seed too, uniformly in this range (inclusive)
+VARYING_TABLES, VARYING_TABLES_RANGE = "tables", (3, 6)
+
+
+def generated_tables(layout: str) -> tuple[int, int] | None:
+    """The inclusive range of table counts of a generated layout (``tables_<n>``: (n, n); ``tables``:
+    ``VARYING_TABLES_RANGE``), None for a fixed layout; raises on a name that is neither."""
     if layout in LAYOUT_SPECS:
         return None
+    if layout == VARYING_TABLES:
+        return VARYING_TABLES_RANGE
     head, _, tail = str(layout).partition(GENERATED_PREFIX)
     lo, hi = N_TABLES_RANGE
     if head == "" and tail.isdigit() and lo <= int(tail) <= hi:
-        return int(tail)
-    raise ValueError(f"unknown layout {layout!r}: use one of {LAYOUTS} or {GENERATED_PREFIX}<n> with n in {lo}..{hi} "
-                     "(n tables drawn per room; needs objects=families)")
+        return int(tail), int(tail)
+    raise ValueError(f"unknown layout {layout!r}: use one of {LAYOUTS}, {GENERATED_PREFIX}<n> with n in {lo}..{hi} "
+                     f"or {VARYING_TABLES} ({VARYING_TABLES_RANGE[0]}-{VARYING_TABLES_RANGE[1]} tables; generated rooms "
+                     "need objects=families)")
 
 
 def _generated_spec(n: int, rng: np.random.Generator) -> LayoutSpec:
@@ -580,13 +588,15 @@ def _generated_spec(n: int, rng: np.random.Generator) -> LayoutSpec:
 
 
 def layout_spec(layout: str, rng: np.random.Generator | None = None) -> LayoutSpec:
-    """The spec of ``layout``: a fixed one's, or a ``tables_<n>`` room's drawn from ``rng`` (required)."""
-    n = generated_tables(layout)
-    if n is None:
+    """The spec of ``layout``: a fixed one's, or a generated room's drawn from ``rng`` (required): the
+    number of tables first where the layout lets it vary."""
+    counts = generated_tables(layout)
+    if counts is None:
         return LAYOUT_SPECS[layout]
     if rng is None:
         raise ValueError(f"layout {layout!r} is drawn per room: pass the room's rng")
-    return _generated_spec(n, rng)
+    lo, hi = counts
+    return _generated_spec(lo if lo == hi else int(rng.integers(lo, hi + 1)), rng)
 
 
 @dataclass(frozen=True)
@@ -855,16 +865,17 @@ FAMILY_ROOMS = {
 }
 
 
-def family_room(layout: str) -> FamilyRoom:
-    """What a family room of ``layout`` holds: a fixed layout's ``FAMILY_ROOMS`` entry; a ``tables_<n>``
-    room the three-table room's counts per table, times n (at most as many instances of a category as
-    its smaller split's palette has colours, so that instructions can name each; one bottle: the
-    liquid starts in it), no anchors."""
+def family_room(layout: str, spec: LayoutSpec | None = None) -> FamilyRoom:
+    """What a family room of ``layout`` holds: a fixed layout's ``FAMILY_ROOMS`` entry; a generated
+    room of n tables (``spec``'s; without it the layout's largest n) the three-table room's counts per
+    table, times n (at most as many instances of a category as its smaller split's palette has
+    colours, so that instructions can name each; one bottle: the liquid starts in it), no anchors."""
     from .families import COLOURS
 
-    n = generated_tables(layout)
-    if n is None:
+    counts = generated_tables(layout)
+    if counts is None:
         return FAMILY_ROOMS[layout]
+    n = len(spec.subscenes) if spec is not None else counts[1]
     base = FAMILY_ROOMS["three_tables"].counts
     counts = {}
     for c, (lo, hi) in base.items():
@@ -961,7 +972,8 @@ def sample_family_layout(layout: str, rng: np.random.Generator,
     Returns the layout and the specs of the objects placed (those the room's MJCF holds), in order."""
     from . import families
 
-    spec, room = layout_spec(layout, rng), family_room(layout)  # a generated room's tables first
+    spec = layout_spec(layout, rng)  # a generated room's tables first
+    room = family_room(layout, spec)
     subscenes = _sample_subscenes(spec, rng)
     obstacles = _sample_obstacles(spec, subscenes, rng)
     specs = families.sample_objects(room.counts, rng, split)

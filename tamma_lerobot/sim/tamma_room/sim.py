@@ -62,9 +62,9 @@ class TammaRoomSim:
         one model serves every seed) or "families" (each episode seed draws the room's object set from
         ``sim.tamma_room.families`` of ``split``, "train" or "test", and the model is rebuilt for it).
         ``layout``: one of ``scene.LAYOUTS``, or ``tables_<n>`` (3 <= n <= 10: each seed draws n tables,
-        their sizes, heights and poses, in a room of 20 m^2 per table; families only)."""
-        n_tables = S.generated_tables(layout)  # raises on an unknown name
-        if n_tables is not None and objects != "families":
+        their sizes, heights and poses, in a room of 20 m^2 per table; families only), or ``tables``
+        (the same with 3-6 tables, their number drawn per seed too)."""
+        if S.generated_tables(layout) is not None and objects != "families":  # (raises on an unknown name)
             raise ValueError(f"layout {layout!r} draws its tables per room and holds object families: "
                              "use objects='families' (--env.objects=families)")
         if not control_hz > 0:
@@ -216,7 +216,7 @@ class TammaRoomSim:
             self._use_objects(specs, S.scene_xml(self.layout_name, *self._buffer_size, objects=specs,
                                                  spec=self.room.spec))
             prim = S.primaries(specs)
-            self.anchored_objects = {c: prim[c] for c in S.family_room(self.layout_name).anchors if c in prim}
+            self.anchored_objects = {c: prim[c] for c in S.family_room(self.layout_name, self.room.spec).anchors if c in prim}
         else:
             self.room = S.sample_layout(self.layout_name, rng)
         m, d = self.model, self.data

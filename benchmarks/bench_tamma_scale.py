@@ -2,7 +2,7 @@
 subscenes", obstacles on the way): what the scan and the scene memory cost as the room grows, and
 whether the four tasks still succeed in the 10-subscene room.
 
-    python benchmarks/bench_tamma_scale.py                  # 5 test rooms: pick & place at 3 and 6 tables, all four tasks at 10
+    python benchmarks/bench_tamma_scale.py                  # 5 test rooms: pick & place at 3 and 6 tables, all four tasks at 10 (ours and the oracle)
     python benchmarks/bench_tamma_scale.py --table-only     # tabulate the committed episodes again
     python benchmarks/bench_tamma_scale.py --tables 10 --tasks pour --episodes 5
 
@@ -39,13 +39,13 @@ def results_dir(n: int) -> Path:
     return RESULTS / f"bench_tamma_tables_{n}_families_test_templates_family_scale"
 
 
-def rows_of(n: int, task: str) -> list[dict]:
-    f = results_dir(n) / f"{task}_ours.jsonl"
+def rows_of(n: int, task: str, variant: str = "ours") -> list[dict]:
+    f = results_dir(n) / f"{task}_{variant}.jsonl"
     return [json.loads(x) for x in f.read_text().splitlines() if x.strip()] if f.exists() else []
 
 
-def run(n: int, tasks: list[str], a) -> None:
-    cmd = [sys.executable, str(REPO / "benchmarks" / "bench_tamma.py"), "--tasks", *tasks, "--variants", "ours",
+def run(n: int, tasks: list[str], variant: str, a) -> None:
+    cmd = [sys.executable, str(REPO / "benchmarks" / "bench_tamma.py"), "--tasks", *tasks, "--variants", variant,
            "--episodes", str(a.episodes), "--seed", str(a.seed), "--objects", "families", "--split", "test",
            "--templates", "family", "--layout", f"tables_{n}", "--tag", "scale", "--out", str(Path(a.out) / f"tables_{n}")]
     print(" ".join(cmd), flush=True)
@@ -90,10 +90,12 @@ def scale_rows(tables: list[int]) -> list[dict]:
 def success_rows(n: int) -> list[dict]:
     out = []
     for t in TASKS:
-        rows = rows_of(n, t)
-        if rows:
+        for v in ("ours", "oracle"):
+            rows = rows_of(n, t, v)
+            if not rows:
+                continue
             fails = [f"{r['seed']}: {failure_cause(r)}" for r in rows if not r.get("success")]
-            out.append({"task": t, "ok": sum(bool(r.get("success")) for r in rows), "n": len(rows),
+            out.append({"task": t, "variant": v, "ok": sum(bool(r.get("success")) for r in rows), "n": len(rows),
                         "seeds": f"{min(r['seed'] for r in rows)}-{max(r['seed'] for r in rows)}",
                         "commits": sorted({r.get("commit") or "?" for r in rows}), "fails": fails,
                         "cpu_s": _med([r.get("cpu_s") for r in rows]), "cpu_max_s": _max([r.get("cpu_s") for r in rows])})
@@ -125,11 +127,13 @@ def table(tables: list[int]) -> str:
     succ = success_rows(big)
     if succ:
         lines += ["", f"Success in the {big}-subscene room ({big * AREA_PER_TABLE_M2:.0f} m^2), each task on its own test "
-                      "rooms, run whole at one commit. The paper reports this room only as \"successfully evaluated\", "
-                      "without a rate.", "",
-                  "| task | success | rooms | episode CPU s, median (max) | failures | commit |", "|---|---|---|---|---|---|"]
+                      "rooms, run whole at one commit; \"oracle\" is the same runner and skills on the simulator's exact "
+                      "poses and shapes (`--policy.world=oracle`, an upper bound), on the same rooms. The paper reports "
+                      "this room only as \"successfully evaluated\", without a rate.", "",
+                  "| task | runner | success | rooms | episode CPU s, median (max) | failures | commit |",
+                  "|---|---|---|---|---|---|---|"]
         for r in succ:
-            lines.append(f"| {r['task']} | {r['ok']}/{r['n']} | {r['seeds']} | {_f(r['cpu_s'], '{:.0f}')} "
+            lines.append(f"| {r['task']} | {r['variant']} | {r['ok']}/{r['n']} | {r['seeds']} | {_f(r['cpu_s'], '{:.0f}')} "
                          f"({_f(r['cpu_max_s'], '{:.0f}')}) | {'; '.join(r['fails']) or 'none'} | {', '.join(r['commits'])} |")
     return "\n".join(lines)
 
@@ -169,6 +173,8 @@ def main() -> None:
     ap.add_argument("--tables", nargs="+", type=int, default=[3, 6, 10])
     ap.add_argument("--tasks", nargs="+", default=None, choices=TASKS,
                     help="tasks per room size (default: pick & place, and all four in the largest room)")
+    ap.add_argument("--variants", nargs="+", default=["ours", "oracle"], choices=("ours", "oracle"),
+                    help="runners in the largest room (the smaller rooms run ours only)")
     ap.add_argument("--episodes", type=int, default=5)
     ap.add_argument("--seed", type=int, default=10004)
     ap.add_argument("--table-only", action="store_true")
@@ -179,9 +185,10 @@ def main() -> None:
     if not a.table_only:
         for n in tables:
             tasks = a.tasks or (list(TASKS) if n == max(tables) else ["pick_place"])
-            todo = [t for t in tasks if len(rows_of(n, t)) < a.episodes]
-            if todo:
-                run(n, todo, a)
+            for v in a.variants if n == max(tables) else ["ours"]:
+                todo = [t for t in tasks if len(rows_of(n, t, v)) < a.episodes]
+                if todo:
+                    run(n, todo, v, a)
     text = table(tables)
     print(text)
     if not a.no_doc:

@@ -22,11 +22,27 @@ What a deployed robot has besides its sensors is published on the rig for the po
 spending the time to drive there) and ``base_map`` (the base's occupancy grid, as the Hermes SLAM
 map gives it). The policy never sees ground truth.
 
+With ``--env.scan_drive=true`` the scan is recorded by driving instead
+(``sim.tamma_room.scan.driven_scan``): the ``tamma_scanner`` teleoperator's program drives a
+``tamma_mobile_panda`` (goal mode, the ``sim`` backend on this env's own simulator, on a rig private
+to the env) to each subscene's base stations and planned wrist views, and the wrist frame at each view
+it marks is a scan view; then room overviews from the map's most open spot. The views' poses are where
+the camera really was (the base stops within the follower's 5 cm / 0.05 rad of a station, and the
+arm's planned joints are not re-solved for that). Afterwards the room is put back in its state before
+the scan (robot at the start pose, arm at ``READY_Q``, clock at 0; the objects, which the scan never
+touches, are checked to have moved at most 2 mm, else the reset raises): the episode starts as with
+the rendered scan, and the scan's simulated time is reported (``info["scan"]`` at reset and the
+episode log's ``scan``: total and per subscene, views planned/recorded, stations skipped, base
+distance, CPU s), never added to the episode's clock. It costs CPU: the simulator steps through the
+whole scan (the three-table room of seed 0 at 320x240, 12 views per table and 3 overviews: 269
+simulated s, 78-85 per table; 64 CPU s where the rendered scan takes 2, on a loaded 2-core machine).
+
 The episode ends at success, at ``episode_length`` steps, or when the policy says it is done
 (``policy_done`` on the rig: its runner finished or gave up).
 
 ``info``: ``is_success`` (judged from the simulator state by ``oracle.task_success``), ``task``,
-``instruction``, ``completion_time_s``. ``episode_log`` appends one JSON line per episode.
+``instruction``, ``completion_time_s``; at reset with ``scan_drive``, ``scan`` (the driven scan's
+report). ``episode_log`` appends one JSON line per episode.
 """
 
 from __future__ import annotations
@@ -154,7 +170,7 @@ class TammaRoomEnv(gym.Env):
                  scan_views: int = 20, room_views: int = 3, rig: str = "default", episode_log: str | None = None,
                  max_relative_target: float | None = 0.2, max_tcp_speed_mps: float | None = 0.2,
                  scan_width: int | None = None, scan_height: int | None = None, objects: str = "catalogue",
-                 object_split: str = "train"):
+                 object_split: str = "train", scan_drive: bool = False):
         from tamma_lerobot.robots.mobile_panda.kinematics import PandaKinematics
         from tamma_lerobot.sim.tamma_room import TammaRoomSim
 
@@ -169,6 +185,9 @@ class TammaRoomEnv(gym.Env):
         self.objects, self.object_split = objects, object_split
         self._max_episode_steps = int(episode_length or episode_seconds(task, layout) * control_hz)
         self.noise, self.scan_views, self.room_views, self.rig = noise, scan_views, room_views, rig
+        self.scan_drive = bool(scan_drive)
+        self._scan_rig = f"{rig}/driven_scan-{id(self):x}"  # the driven scan's robot and scanner: this env's
+        self._scan_report: dict | None = None  # the driven scan's report (sim.tamma_room.scan.driven_scan)
         self.pose_error = bool(pose_error)
         self.check_feasible = bool(check_feasible)
         self.appearance_noise = bool(appearance_noise)
@@ -224,7 +243,7 @@ class TammaRoomEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         from tamma_lerobot.sim.tamma_room.base_map import sim_base_map
         from tamma_lerobot.sim.tamma_room.oracle import oracle_runner, sample_tasks, task_infeasible, task_objects
-        from tamma_lerobot.sim.tamma_room.scan import sim_scan
+        from tamma_lerobot.sim.tamma_room.scan import driven_scan, sim_scan
 
         super().reset(seed=seed)
         seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
@@ -252,7 +271,8 @@ class TammaRoomEnv(gym.Env):
         self._todo = task_objects(self.sim, self.task) if self.task_kind == "tidy_up" else None
         self._instruction = instruction(self.task, self.sim.object_specs)
         self._steps, self._completion = 0, None
-        rigs.publish(self.rig, "base_map", sim_base_map(self.sim))
+        base_map = sim_base_map(self.sim)
+        rigs.publish(self.rig, "base_map", base_map)
         rigs.publish(self.rig, "room_sim", self.sim)  # read only by policy.world=oracle (an upper bound)
         rigs.publish(self.rig, "policy_done", False)
         if self._appearance is not None:
@@ -263,8 +283,16 @@ class TammaRoomEnv(gym.Env):
 
             self._appearance = Appearance(np.random.default_rng([seed, 3]))
             self._appearance.apply(self.sim)
-        views = sim_scan(self.sim, n_views=self.scan_views, room_views=self.room_views,
-                         size=self.scan_size) if self.scan_views else []
+        self._scan_report = None
+        if not self.scan_views:
+            views = []
+        elif self.scan_drive:  # recorded by driving; the room is then put back as it was (driven_scan)
+            views, self._scan_report = driven_scan(self.sim, n_views=self.scan_views,
+                                                   room_views=self.room_views, size=self.scan_size,
+                                                   grid=base_map, rig=self._scan_rig)
+        else:
+            views = sim_scan(self.sim, n_views=self.scan_views, room_views=self.room_views,
+                             size=self.scan_size)
         if self.noise:  # the scan is taken with the same D435-like wrist camera
             from tamma_lerobot.sim.tamma_room.sensor_noise import noisy_depth
 
@@ -287,12 +315,16 @@ class TammaRoomEnv(gym.Env):
         # the instruction is given now: CPU and wall time of the episode count from here (the scan is
         # the robot's own recording, and the memory built from it is cached)
         self._clock0 = (time.process_time(), time.perf_counter())
-        return obs, self._info(False)
+        info = self._info(False)
+        if self._scan_report is not None:
+            info["scan"] = self._scan_report
+        return obs, info
 
     def _room_key(self) -> str:
         """What names the episode's room for caches of its scan: layout and seed, and for object
         families the split (a family room of a seed holds other objects than its catalogue room)."""
         err = ("/pose_error" if self.pose_error else "") + ("/appearance" if self.appearance_noise else "")
+        err += "/driven" if self.scan_drive else ""  # a driven scan's views are not the rendered scan's
         if self.objects == "catalogue":
             return f"{self.layout}/{self.sim.episode_seed}{err}"
         return f"{self.layout}/families-{self.object_split}/{self.sim.episode_seed}{err}"
@@ -369,6 +401,8 @@ class TammaRoomEnv(gym.Env):
                "completion_time_s": self._completion, "noise": self.noise}
         if self.objects != "catalogue":
             rec["objects"], rec["object_split"] = self.objects, self.object_split
+        if self._scan_report is not None:  # the driven scan: its simulated time, views, stations, distance
+            rec["scan"] = self._scan_report
         if self._infeasible:  # tasks drawn first and redrawn: no base pose allows them
             rec["infeasible_redrawn"] = self._infeasible
         if self._pose_errors is not None:  # the episode's errors: the drift now, the calibration's
@@ -421,7 +455,13 @@ class TammaRoomEnvConfig(EnvConfig):
     poses with a hand-eye calibration error as well (``sim.tamma_room.pose_noise``; the simulator keeps
     the truth);
     ``scan_views`` per subscene for the episode's scan, recorded at ``scan_width`` x ``scan_height``
-    (default: the wrist camera's ``width`` x ``height``); ``objects`` catalogue (every room holds the
+    (default: the wrist camera's ``width`` x ``height``); ``scan_drive`` records that scan by driving the
+    ``tamma_scanner`` program through the room (``sim.tamma_room.scan.driven_scan``) instead of rendering
+    the planned views where the camera would be: the views' poses are where the camera really was, the
+    scan's simulated time is reported (``info["scan"]`` at reset, the episode log's ``scan``) but not
+    added to the episode's clock (the room is put back as it was before the scan), and it costs the CPU
+    of simulating the whole scan (about 80 simulated s per table of 12 views; a three-table room took 64
+    CPU s instead of 2 on a loaded 2-core machine); ``objects`` catalogue (every room holds the
     same objects) or families (each episode draws its objects from ``tamma_lerobot.sim.tamma_room.families``
     of ``object_split``, train or test: disjoint shapes and colours)."""
 
@@ -439,6 +479,7 @@ class TammaRoomEnvConfig(EnvConfig):
     room_views: int = 3
     scan_width: int | None = None
     scan_height: int | None = None
+    scan_drive: bool = False  # record the scan by driving the tamma_scanner (sim.tamma_room.scan.driven_scan)
     rig: str = "default"
     episode_log: str | None = None
     objects: str = "catalogue"  # catalogue | families
@@ -469,7 +510,7 @@ class TammaRoomEnvConfig(EnvConfig):
                 "pose_error": self.pose_error, "check_feasible": self.check_feasible,
                 "appearance_noise": self.appearance_noise, "scan_views": self.scan_views, "room_views": self.room_views, "rig": self.rig,
                 "episode_log": self.episode_log, "scan_width": self.scan_width, "scan_height": self.scan_height,
-                "objects": self.objects, "object_split": self.object_split}
+                "objects": self.objects, "object_split": self.object_split, "scan_drive": self.scan_drive}
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         if n_envs != 1 or use_async_envs:

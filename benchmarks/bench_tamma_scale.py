@@ -70,19 +70,27 @@ def scale_rows(tables: list[int]) -> list[dict]:
         if not rows:
             continue
         per = [(r.get("policy") or {}) for r in rows]
+        went = [r for r in rows if (r.get("policy") or {}).get("stage") != "abort"]
         perc = [p.get("perception") or {} for p in per]
+        # build times where the build ran (the tasks of one room size share a cache: a room seen by an
+        # earlier task loads its semantics and memory)
+        sem_built = [q for q in perc if q.get("semantics_cached") is False]
+        mem_built = [q for q in perc if q.get("memory_cached") is False]
         out.append({
             "n": n, "area_m2": n * AREA_PER_TABLE_M2, "episodes": len(rows),
             "commits": sorted({r.get("commit") or "?" for r in rows}),
             "views": _med([(q.get("scan") or {}).get("views") for q in perc]),
             "scan_mb": _med([(q.get("scan") or {}).get("mb") for q in perc]),
-            "semantics_s": _med([(q.get("build_s") or {}).get("semantics") for q in perc]),
-            "memory_s": _med([(q.get("build_s") or {}).get("memory") for q in perc]),
+            "built": len(sem_built),
+            "semantics_s": _med([(q.get("build_s") or {}).get("semantics") for q in sem_built]),
+            "memory_s": _med([(q.get("build_s") or {}).get("memory") for q in mem_built]),
             "gaussians": _med([q.get("n_gaussians") for q in perc]),
             "rss_mb": _max([q.get("peak_rss_mb") for q in perc]),
-            "query_s": _med([(p.get("timings_s") or {}).get("query") for p in per]),
-            "cpu_s": _med([r.get("cpu_s") for r in rows]), "cpu_max_s": _max([r.get("cpu_s") for r in rows]),
-            "sim_s": _med([r.get("completion_time_s") or (r.get("policy") or {}).get("sim_s") for r in rows]),
+            "query_s": _med([((r.get("policy") or {}).get("timings_s") or {}).get("query") for r in went]),
+            # an episode that perception aborted ends in seconds: the episode times are the others'
+            "past": len(went), "cpu_s": _med([r.get("cpu_s") for r in went]),
+            "cpu_max_s": _max([r.get("cpu_s") for r in went]),
+            "sim_s": _med([r.get("completion_time_s") or (r.get("policy") or {}).get("sim_s") for r in went]),
         })
     return out
 
@@ -114,14 +122,18 @@ def table(tables: list[int]) -> str:
              "test-split object families, `--policy.templates=family`, D435 noise, 12 scan views per table at "
              "320x240, test seeds from 10004 (no constant was tuned on them). Two episodes ran at a time on this "
              f"2-core machine ({cpu_line()}): wall times include that load. Medians over the room's episodes; "
-             "memory is the evaluating process's peak (simulator, renderer and policy together).", "",
-             "| tables | floor m^2 | episodes | scan views | scan MB | semantics build s | Gaussian memory build s "
-             "| Gaussians | peak RSS MB | query s | episode CPU s, median (max) | simulated s to success or end | commit |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "build times over the episodes that built the room's semantics and memory (*builds*: the tasks of a "
+             "room size share a cache, so a room an earlier task saw is loaded); query and episode times over the "
+             "episodes that got past perception (an abort ends in seconds); memory is the evaluating process's "
+             "peak (simulator, renderer and policy together).", "",
+             "| tables | floor m^2 | episodes | scan views | scan MB | builds | semantics build s | Gaussian memory build s "
+             "| Gaussians | peak RSS MB | query s | episodes past perception | their CPU s, median (max) "
+             "| their simulated s to success or end | commit |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in sc:
-        lines.append(f"| {r['n']} | {r['area_m2']:.0f} | {r['episodes']} | {_f(r['views'], '{:d}')} | {_f(r['scan_mb'])} "
+        lines.append(f"| {r['n']} | {r['area_m2']:.0f} | {r['episodes']} | {_f(r['views'], '{:d}')} | {_f(r['scan_mb'])} | {r['built']} "
                      f"| {_f(r['semantics_s'])} | {_f(r['memory_s'])} | {_f(r['gaussians'], '{:,d}')} | {_f(r['rss_mb'], '{:.0f}')} "
-                     f"| {_f(r['query_s'], '{:.3f}')} | {_f(r['cpu_s'], '{:.0f}')} ({_f(r['cpu_max_s'], '{:.0f}')}) "
+                     f"| {_f(r['query_s'], '{:.3f}')} | {r['past']} | {_f(r['cpu_s'], '{:.0f}')} ({_f(r['cpu_max_s'], '{:.0f}')}) "
                      f"| {_f(r['sim_s'], '{:.0f}')} | {', '.join(r['commits'])} |")
     big = max(tables)
     succ = success_rows(big)

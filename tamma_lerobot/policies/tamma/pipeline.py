@@ -135,6 +135,7 @@ def _episode(cfg, instruction: str, robot, timer: Timer, report: dict):
         from .perceive import Perception
 
         perceive = Perception(cfg, timer)
+        report["perception"] = perceive.report  # filled as perception goes: an aborted episode keeps it too
         with timer.stage("memory"):
             perceive.load_scan(rigs.require(cfg.rig, "scan", "scan", "run with --env.type=tamma_room (it scans each "
                                             "episode's room) or set --policy.scan_root to a recorded scan"))
@@ -157,10 +158,8 @@ def _episode(cfg, instruction: str, robot, timer: Timer, report: dict):
                     runner.placement_override = perceive.imagine(world, step, report)
         if k == 0:
             timer.mark("execution_start")
-            if perceive is not None:
-                report["perception"] = perceive.report
-                if cfg.rerun_dir:
-                    _record(cfg, perceive, world, step, report, runner)
+            if perceive is not None and cfg.rerun_dir:
+                _record(cfg, perceive, world, step, report, runner)
             report["snapshot"](runner)
         with timer.stage("execution"):
             out = runner.run(step)

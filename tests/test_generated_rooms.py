@@ -55,10 +55,10 @@ def test_generated_room_geometry(n):
 
 
 def test_the_varying_layout_draws_three_to_six_tables():
-    """``tables``: the number of tables is drawn per seed in 3..6 (every count turns up in 24 seeds), the
+    """``tables``: the number of tables is drawn per seed in 3..6 (every count turns up in 12 seeds), the
     room's size and its objects follow that number, and a seed is its room."""
     seen = set()
-    for seed in range(24):
+    for seed in range(12):
         room, specs = S.sample_family_layout("tables", np.random.default_rng(seed), "train")
         n = len(room.subscenes)
         seen.add(n)

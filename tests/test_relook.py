@@ -213,3 +213,32 @@ def test_a_hole_the_bottle_cannot_explain_or_an_empty_table_is_no_bottle(room_si
     with pytest.raises(LookError, match=r"explains no depth hole there: silhouette IoU 0\.\d+ < 0\.6") as err:
         locate_in_view(boxed, "bottle", "green", believed, o["size"], z, SPREAD)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("name, purpose, hides", [("bottle", "pour", True), ("sponge", "place", False),
+                                                  ("red_cube", "place", False)])
+def test_a_held_object_in_front_of_the_wrist_camera_is_known_from_its_grasp(room_sim, name, purpose, hides):
+    """``held_in_view`` from the grasp alone: a bottle held level by its body stands in front of the lens
+    (a look while pouring could see nothing: the runner skips it), a sponge or a cube held for a place
+    does not. Checked against the simulator: with the object put in the hand at that grasp, the wrist
+    render's centre pixel (where a look aims) is the object exactly when ``held_in_view`` says so."""
+    from tamma_lerobot.robots.mobile_panda.wrist_camera import held_in_view
+    from tamma_lerobot.skills.grasping import grasp_candidates
+
+    sim = room_sim("three_tables", seed=3, width=160, height=120)
+    o = next(o for o in sim.ground_truth_objects() if o["name"] == name)
+    spec = sim.object_specs[name]
+    grasps = grasp_candidates(o, spec, purpose)
+    assert grasps
+    T0 = o["T_map_obj"].copy()
+    try:
+        for g in grasps[:4]:
+            T_tcp_obj = np.linalg.inv(g.T_obj_tcp)
+            frac, centre = held_in_view(T_tcp_obj, o["size"], spec.params.get("bbox_centre_x", 0.0))
+            assert centre is hides, (g.name, frac)
+            sim.teleport_object(name, sim.T_map_tcp() @ T_tcp_obj)
+            seg = sim.segmentation()
+            lab = seg["labels"][60, 80]  # the principal point of the 160x120 wrist camera, to the pixel
+            assert (seg["label_names"][lab] == name) is hides, (g.name, seg["label_names"][lab], frac)
+    finally:
+        sim.teleport_object(name, T0)

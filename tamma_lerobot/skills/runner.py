@@ -41,7 +41,7 @@ from tamma_lerobot.planning.navigation import (
     simplify_path,
 )
 from tamma_lerobot.robots.mobile_panda import assets, geometry
-from tamma_lerobot.robots.mobile_panda.wrist_camera import cam_to_tcp_target, look_poses
+from tamma_lerobot.robots.mobile_panda.wrist_camera import cam_to_tcp_target, held_in_view, look_poses
 from tamma_lerobot.vocabulary import LONG_TASK, POUR_SUCCESS_ML, SMALL_CATEGORIES, TASK_KINDS, Task
 
 from .grasping import grasp_candidates
@@ -322,11 +322,21 @@ class TaskRunner:
                 or not getattr(self.robot, "has_wrist_depth", True)):
             return False
         o = self.objects()[name]
+        entry = {"object": name, "why": why, "t_s": round(self.robot.time_s, 1)}
+        if self.held is not None:  # the camera rides on the hand: what it holds may fill the view
+            h = self.objects().get(self.held.name)
+            frac, hides = held_in_view(self.held.T_tcp_obj, h["size"], self.spec(self.held.name).params.get(
+                "bbox_centre_x", 0.0)) if h is not None else (0.0, False)
+            if hides:
+                entry.update(found=False, why_not=f"the held {self.held.name} stands in front of the wrist camera "
+                                                  f"({100 * frac:.0f} % of its view)")
+                self.look_log.append(entry)
+                self._log("look", f"{name} ({why}): skipped, {entry['why_not']}")
+                return False
         T_before = np.asarray(o["T_map_obj"], float).copy()
         base = self.robot.base_pose()
         upright = self.held is not None and self._has_liquid(self.held.name)
         self._mirror(detailed=detailed)
-        entry = {"object": name, "why": why, "t_s": round(self.robot.time_s, 1)}
         errors = []
         for T_map_cam in look_poses(o["centre"], base):
             T_goal = cam_to_tcp_target(T_map_cam, base)

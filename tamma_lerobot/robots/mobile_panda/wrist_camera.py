@@ -70,6 +70,32 @@ def cam_to_tcp_target(T_map_cam: np.ndarray, base_pose, T_hand_cam: np.ndarray =
     return T_arm_cam @ np.linalg.inv(T_hand_cam) @ T_hand_tcp
 
 
+def held_in_view(T_tcp_obj: np.ndarray, size, bbox_centre_x: float = 0.0,
+                 T_hand_cam: np.ndarray = geometry.T_HAND_CAM, T_hand_tcp: np.ndarray | None = None) -> tuple[float, bool]:
+    """Where an object held at ``T_tcp_obj`` (its frame at the bottom centre, bounding box ``size``
+    (x, y, z) centred at ``bbox_centre_x`` along x) stands in the wrist camera's image: the fraction of
+    the image the rectangle of its box's projected corners covers (clipped to the image), and whether
+    that rectangle holds the principal point, where a look aims the camera (``look_at``): then the
+    held object hides what the look is for. The camera rides on the hand, so both are the same from
+    every arm pose; a bottle held by its body stands in front of the lens. A box reaching behind the
+    camera's plane covers everything."""
+    T_hand_tcp = _T_hand_tcp_cached() if T_hand_tcp is None else T_hand_tcp
+    T_cam_obj = np.linalg.inv(T_hand_cam) @ T_hand_tcp @ np.asarray(T_tcp_obj, float)
+    hx, hy, h = 0.5 * float(size[0]), 0.5 * float(size[1]), float(size[2])
+    corners = np.array([[bbox_centre_x + sx * hx, sy * hy, z, 1.0] for sx in (-1, 1) for sy in (-1, 1) for z in (0.0, h)])
+    P = (T_cam_obj @ corners.T).T[:, :3]
+    if np.any(P[:, 2] <= 0.01):
+        return 1.0, True
+    K = geometry.camera_intrinsics()
+    u = K["fx"] * P[:, 0] / P[:, 2] + K["cx"]
+    v = K["fy"] * P[:, 1] / P[:, 2] + K["cy"]
+    W, H = float(K["width"]), float(K["height"])
+    du = max(0.0, min(u.max(), W) - max(u.min(), 0.0))
+    dv = max(0.0, min(v.max(), H) - max(v.min(), 0.0))
+    centre = bool(u.min() <= K["cx"] <= u.max() and v.min() <= K["cy"] <= v.max())
+    return float(du * dv / (W * H)), centre
+
+
 #: distances (m) from the camera to the object's centre to look from, nearest the D435's sweet spot
 #: first (its depth noise grows with the square of the distance; under ~0.3 m it returns nothing)
 LOOK_DISTANCES_M = (0.42, 0.36, 0.50)

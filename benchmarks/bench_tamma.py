@@ -101,6 +101,7 @@ def _eval(task: str, variant: str, a, d: Path, n: int, seed: int, note: str = ""
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     cmd = [BIN / "lerobot-eval", "--policy.type=tamma", "--env.type=tamma_room", f"--env.task={task}",
            *([f"--env.layout={a.layout}"] if a.layout else []),
+           *(["--env.scan_drive=true"] if a.scan_drive else []),
            f"--env.width={a.width}", f"--env.height={a.height}",
            f"--env.scan_width={a.scan_width}", f"--env.scan_height={a.scan_height}",
            *([] if any(x.startswith("--env.scan_views=") for x in VARIANTS[variant]) else [f"--env.scan_views={a.scan_views}"]),
@@ -118,7 +119,7 @@ def _eval(task: str, variant: str, a, d: Path, n: int, seed: int, note: str = ""
         raise SystemExit(f"lerobot-eval failed ({rc}) for {task}/{variant}; see {d / 'eval.log'}")
     stamp = {"scan_resolution": scan_resolution(a), "commit": _commit(), "pose_error": a.pose_error, "appearance_noise": a.appearance_noise,
              "objects": a.objects, "object_split": a.split, "templates": a.templates,
-             **({"layout": a.layout} if a.layout else {})}
+             **({"layout": a.layout} if a.layout else {}), **({"scan_drive": True} if a.scan_drive else {})}
     rows = [json.loads(x) | stamp for x in log.read_text().splitlines() if x.strip()]
     info = json.loads((d / "eval" / "eval_info.json").read_text())
     pc = info["per_group"]["tamma_room"]["pc_success"]
@@ -315,6 +316,8 @@ def main() -> None:
     ap.add_argument("--layout", default=None,
                     help="--env.layout for every task (tables_<n>: n tables drawn per room, with --objects families); "
                          "default: the task's own room")
+    ap.add_argument("--scan-drive", action="store_true",
+                    help="record each episode's scan by driving the tamma_scanner (--env.scan_drive=true)")
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--resume", action="store_true",
                     help="keep the committed episodes of a task/variant (seeds from --seed on, same scan) and run "
@@ -328,7 +331,7 @@ def main() -> None:
     ap.add_argument("--table-only", action="store_true", help="tabulate the runs already in --out, run nothing")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_tamma"))
     a = ap.parse_args()
-    extra = (([a.layout] if a.layout else []) + (["pose_error"] if a.pose_error else []) + (["appearance"] if a.appearance_noise else []) + ([f"families_{a.split}"] if a.objects == "families" else [])
+    extra = (([a.layout] if a.layout else []) + (["scan_drive"] if a.scan_drive else []) + (["pose_error"] if a.pose_error else []) + (["appearance"] if a.appearance_noise else []) + ([f"families_{a.split}"] if a.objects == "families" else [])
              + ([f"templates_{a.templates}"] if a.templates != "catalogue" else []) + ([a.tag] if a.tag else []))
     if extra:  # a variant of the setting: its own results folder, never the published table's rows
         global RESULTS

@@ -125,14 +125,20 @@ def table(tables: list[int]) -> str:
              "build times over the episodes that built the room's semantics and memory (*builds*: the tasks of a "
              "room size share a cache, so a room an earlier task saw is loaded); query and episode times over the "
              "episodes that got past perception (an abort ends in seconds); memory is the evaluating process's "
-             "peak (simulator, renderer and policy together).", "",
+             "peak (simulator, renderer and policy together). In brackets: the ratio to the smallest room's.", "",
              "| tables | floor m^2 | episodes | scan views | scan MB | builds | semantics build s | Gaussian memory build s "
              "| Gaussians | peak RSS MB | query s | episodes past perception | their CPU s, median (max) "
              "| their simulated s to success or end | commit |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    base = sc[0] if sc else {}
+
+    def x(r, k, fmt="{:.1f}"):  # the value, and its ratio to the smallest room's (the baseline of this run)
+        v, b = r.get(k), base.get(k)
+        return _f(v, fmt) + (f" ({v / b:.1f}x)" if v is not None and b and r is not base else "")
+
     for r in sc:
         lines.append(f"| {r['n']} | {r['area_m2']:.0f} | {r['episodes']} | {_f(r['views'], '{:d}')} | {_f(r['scan_mb'])} | {r['built']} "
-                     f"| {_f(r['semantics_s'])} | {_f(r['memory_s'])} | {_f(r['gaussians'], '{:,d}')} | {_f(r['rss_mb'], '{:.0f}')} "
+                     f"| {x(r, 'semantics_s')} | {x(r, 'memory_s')} | {_f(r['gaussians'], '{:,d}')} | {x(r, 'rss_mb', '{:.0f}')} "
                      f"| {_f(r['query_s'], '{:.3f}')} | {r['past']} | {_f(r['cpu_s'], '{:.0f}')} ({_f(r['cpu_max_s'], '{:.0f}')}) "
                      f"| {_f(r['sim_s'], '{:.0f}')} | {', '.join(r['commits'])} |")
     big = max(tables)

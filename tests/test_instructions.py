@@ -202,3 +202,15 @@ def test_every_instruction_the_benchmark_generates_parses_back_to_its_objects():
     t = parse_instruction(instruction({"kind": "tidy_up", "table": "table_2", "into": "basket"}, specs))
     assert t == {"kind": "tidy_up", "table": "table_2", "into": describe(specs["basket"])}
     assert n == 3 * len(specs) * (len(specs) - 1)
+
+
+def test_every_toy_noun_names_its_own_kind():
+    """The env names a family toy by its noun ("blue toy car", "blue toy robot"); each noun parses to
+    its own kind, so a room with a blue car and a blue robot gets an instruction that names one of
+    them (the robot was once "blue toy", which the car matched as well: dev room tables_10/200)."""
+    from tamma_lerobot.objects.family_templates import TOYS
+    from tamma_lerobot.perception.query import parse_query
+
+    for kind, (_, noun) in TOYS.items():
+        q = parse_query(f"blue {noun}")
+        assert q.categories == ("toy",) and q.kind == kind, (noun, q)

@@ -93,7 +93,7 @@ def scaled(spec: ObjectSpec, s: float, mass_kg: float) -> ObjectSpec:
 
 # ---- building one instance from its drawn values -----------------------------------------------
 TOYS: dict[str, tuple[Callable[[str, str], ObjectSpec], str]] = {
-    "duck": (shapes.duck, "duck"), "car": (shapes.toy_car, "toy car"), "robot": (toy_robot, "toy"),
+    "duck": (shapes.duck, "duck"), "car": (shapes.toy_car, "toy car"), "robot": (toy_robot, "toy robot"),
 }
 
 

@@ -51,7 +51,6 @@ MIN_REGION_PX = 25  # smaller regions are speckle, not an object at 0.3-0.5 m
 #: a colour-matched region with less than this fraction of the object's expected image area is
 #: "almost no depth": the few returns a D435 keeps on glass, not the object seen
 ALMOST_NO_DEPTH = 0.2
-HOLE_MIN_IOU = 0.6  # the scan's acceptance rule for a completed hole (semantics.complete_depth_holes)
 
 
 class LookError(PoseError):
@@ -155,7 +154,7 @@ def _complete_hole_near(view, depth: np.ndarray, category: str, colour: str | No
     name), "")``, or ``(None, why)`` with ``why`` a clause for the ``LookError``."""
     from tamma_lerobot.perception.depth_completion import make_completer
     from tamma_lerobot.perception.segmentation.base import ViewSegmentation
-    from tamma_lerobot.perception.semantics import complete_depth_holes
+    from tamma_lerobot.perception.semantics import HOLE_MIN_IOU, complete_depth_holes
     from tamma_lerobot.perception.views import RGBDView
 
     intr = view.intrinsics

@@ -759,7 +759,11 @@ def apply_registration(views, registration: dict) -> int:
     return apply_corrections(views, corr) if corr else 0
 
 
-def complete_depth_holes(views, segmentations, completer, min_iou: float = 0.6) -> list:
+#: a completed depth hole counts when the category template's silhouette matches the hole this well
+HOLE_MIN_IOU = 0.6
+
+
+def complete_depth_holes(views, segmentations, completer, min_iou: float = HOLE_MIN_IOU) -> list:
     """Fill the masks flagged ``meta["depth_hole"]`` (objects the camera returned no depth on: glass,
     polished metal) in their views' depth with ``completer`` (``depth_completion``: the shape prior
     fits the mask's category template standing on the support around it). Modifies ``view.depth``

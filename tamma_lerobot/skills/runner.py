@@ -321,12 +321,12 @@ class TaskRunner:
         if (not self.look or look is None or view is None or name not in self.objects()
                 or not getattr(self.robot, "has_wrist_depth", True)):
             return False
-        o = self.objects()[name]
+        objs = self.objects()
+        o = objs[name]
         entry = {"object": name, "why": why, "t_s": round(self.robot.time_s, 1)}
         if self.held is not None:  # the camera rides on the hand: what it holds may fill the view
-            h = self.objects().get(self.held.name)
-            frac, hides = held_in_view(self.held.T_tcp_obj, h["size"], self.spec(self.held.name).params.get(
-                "bbox_centre_x", 0.0)) if h is not None else (0.0, False)
+            frac, hides = held_in_view(self.held.T_tcp_obj, objs[self.held.name]["size"],
+                                       self.spec(self.held.name).params.get("bbox_centre_x", 0.0))
             if hides:
                 entry.update(found=False, why_not=f"the held {self.held.name} stands in front of the wrist camera "
                                                   f"({100 * frac:.0f} % of its view)")

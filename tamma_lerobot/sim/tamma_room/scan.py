@@ -27,6 +27,7 @@ import numpy as np
 
 from tamma_lerobot import rig as rigs
 from tamma_lerobot.geometry.pointcloud import PinholeIntrinsics
+from tamma_lerobot.geometry.transforms import pose_error
 from tamma_lerobot.perception.views import RGBDView
 from tamma_lerobot.planning.arm import PandaPlanner
 from tamma_lerobot.sim.tamma_room.base_map import sim_base_map, sim_pois
@@ -144,10 +145,6 @@ def _object_points(sim) -> dict[str, np.ndarray]:
     """Each object's origin (bottom centre) and bounding-box centre (a tipped object moves the latter)."""
     return {o["name"]: np.stack([np.asarray(o["T_map_obj"], float)[:3, 3], np.asarray(o["centre"], float)])
             for o in sim.ground_truth_objects()}
-
-
-def _angle_deg(R: np.ndarray) -> float:
-    return math.degrees(math.acos(float(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
 
 
 def driven_scan(sim, n_views: int = 20, room_views: int = 3, size: tuple[int, int] | None = None,
@@ -350,8 +347,8 @@ class _ScanRun:
                                     "base_pose": tuple(float(x) for x in st.base_pose)}))
         for err, T_plan in ((self.pose_err, self.kin.T_map_cam(station, q_plan)),
                             (self.arm_err, self.kin.T_map_cam(st.base_pose, q_plan))):
-            err[0] = max(err[0], 1000 * float(np.linalg.norm(T[:3, 3] - T_plan[:3, 3])))
-            err[1] = max(err[1], _angle_deg(T[:3, :3].T @ T_plan[:3, :3]))
+            d_m, d_rad = pose_error(T, T_plan)
+            err[0], err[1] = max(err[0], 1000 * d_m), max(err[1], math.degrees(d_rad))
 
 
 def _action_parts(action: dict) -> tuple[np.ndarray, np.ndarray]:

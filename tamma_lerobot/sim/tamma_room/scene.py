@@ -579,9 +579,11 @@ def _generated_spec(n: int, rng: np.random.Generator) -> LayoutSpec:
         area = (2 * half) ** 2
         n_boxes = tuple(max(1, round(r * area)) for r in BOXES_PER_M2)
         n_chairs = tuple(max(1, round(r * area)) for r in CHAIRS_PER_M2)
+        # as many slots as the room may hold, cycling through the fixed rooms' box and chair shapes
         boxes = [o for o in OBSTACLE_SLOTS if o.kind == "box"]
+        chairs = [o for o in OBSTACLE_SLOTS if o.kind == "chair"]
         slots = tuple(ObstacleSpec(f"box_{i}", "box", boxes[i % len(boxes)].size) for i in range(n_boxes[1]))
-        slots += tuple(ObstacleSpec(f"chair_{i}", "chair", (0.44, 0.44, 0.90)) for i in range(n_chairs[1]))
+        slots += tuple(ObstacleSpec(f"chair_{i}", "chair", chairs[i % len(chairs)].size) for i in range(n_chairs[1]))
         return LayoutSpec(f"{GENERATED_PREFIX}{n}", subs, poses, {s.name: ((0, 0), (0, 0), (0, 0)) for s in subs},
                           GENERATED_GAP_RANGE_M, lo, False, (), {}, start, half, slots, n_boxes, n_chairs)
     raise RuntimeError(f"no arrangement of {n} tables met the gaps {GENERATED_GAP_RANGE_M} m in {500} draws")

@@ -413,3 +413,38 @@ def test_open_vocab_loads_a_tiny_random_model_from_a_local_directory(tmp_path, s
     assert isinstance(res, ViewSegmentation) and res.backend == "open_vocab"
     for m in res.masks:  # random weights: whatever it finds must still be well-formed
         assert m.mask.shape == views[0].depth.shape and m.category in CATEGORIES
+
+
+def test_achromatic_names_use_the_surface_orientation():
+    """A grey top face in full light is as bright as a white side face (0.71 against 0.62 in the
+    simulated room): the value alone names both the same; divided by the lighting a face of that
+    orientation gets, they part."""
+    from tamma_lerobot.perception.segmentation.classical import achromatic_name
+
+    grey_top, white_side = np.full(200, 0.71), np.full(200, 0.62)
+    assert achromatic_name(grey_top) == achromatic_name(white_side) == "white"  # no orientation: v90 rule
+    assert achromatic_name(grey_top, np.full(200, 1.0)) == "grey"
+    assert achromatic_name(white_side, np.full(200, 0.0)) == "white"
+    # a face turned down (a bowl's bulge) is darker still, and still white
+    assert achromatic_name(np.full(200, 0.42), np.full(200, -0.3)) == "white"
+    assert achromatic_name(np.full(200, 0.42), np.full(200, 1.0)) == "grey"
+    assert achromatic_name(np.full(200, 0.08), np.full(200, 0.0)) == "black"
+    # the median decides: a black car's white cabin (a third of its pixels) leaves it black
+    car = np.r_[np.full(140, 0.08), np.full(60, 1.0)]
+    assert achromatic_name(car, np.full(200, 0.5)) == "black"
+    # too few oriented pixels: the value rule
+    nz = np.full(200, np.nan)
+    nz[:20] = 1.0
+    assert achromatic_name(grey_top, nz) == "white"
+
+
+def test_view_normal_z_turns_normals_towards_the_camera():
+    from tamma_lerobot.perception.segmentation.classical import view_normal_z
+
+    P = np.zeros((2, 2, 3))
+    n = np.zeros((2, 2, 3))
+    n[..., 2] = [[1.0, -1.0], [0.6, -0.6]]  # the same faces with either sign
+    ok = np.array([[True, True], [True, False]])
+    nz = view_normal_z(P, n, ok, (0.0, 0.0, 1.0))  # the camera above
+    assert np.allclose(nz[0], [1.0, 1.0]) and nz[1, 0] == pytest.approx(0.6) and np.isnan(nz[1, 1])
+    assert np.allclose(view_normal_z(P, n, ok, (0.0, 0.0, -1.0))[0], [-1.0, -1.0])  # from below

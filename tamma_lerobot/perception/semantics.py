@@ -61,6 +61,7 @@ from tamma_lerobot.perception.segmentation.base import (
     normalise_scores,
 )
 from tamma_lerobot.perception.segmentation.classical import (
+    ACHROMATIC,
     ROUND as ROUND_CATEGORIES,
     category_scores,
     colour_name,
@@ -305,7 +306,10 @@ def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union
     lo, hi = np.minimum(small.lo, big.lo), np.maximum(small.hi, big.hi)
     if (hi[:2] - lo[:2]).max() > 1.5 * max_container_m:
         return False
-    colour = lambda t: colour_name(colour_scores(t.voxels()[1].clip(0, 255).astype(np.uint8)))  # noqa: E731
+
+    def colour(t) -> str:
+        return colour_name(colour_scores(t.voxels()[1].clip(0, 255).astype(np.uint8)))
+
     if colour(small) != colour(big):  # pieces of one object have its colour
         return False
     _, (w, h), _ = cv2.minAreaRect(np.concatenate([small.centres(), big.centres()])[:, :2].astype(np.float32))
@@ -565,12 +569,18 @@ def _build_instance(
     masks = [segs[v].masks[j] for v, j in tr.members]
     w = np.array([max(1, m.n_pixels) * max(1e-3, m.confidence) for m in masks], float)
     # colour from the fused voxels (each surface patch once, lit or shaded as it is), mixed with the
-    # masks' own scores (a backend may know better than HSV)
+    # masks' own scores (a backend may know better than HSV). A voxel's surface has no side to face
+    # the light from, so which of white, grey and black the voxels' achromatic share is, the masks say
+    # (their pixels know which way they face: classical.achromatic_name)
     vox_col = colour_scores(cols)
     mask_col = {
         c: float(sum(wi * m.colour_scores.get(c, 0.0) for wi, m in zip(w, masks, strict=True)) / w.sum())
         for c in PALETTE
     }
+    ach_mask = sum(mask_col[c] for c in ACHROMATIC)
+    if ach_mask > 0:
+        ach_vox = sum(vox_col[c] for c in ACHROMATIC)
+        vox_col.update({c: ach_vox * mask_col[c] / ach_mask for c in ACHROMATIC})
     col = {c: 0.5 * vox_col[c] + 0.5 * mask_col[c] for c in PALETTE}
     view_cat = {
         c: float(sum(wi * m.category_scores.get(c, 0.0) for wi, m in zip(w, masks, strict=True)) / w.sum())

@@ -65,11 +65,29 @@ _HUE_CLASSES = (
     ("purple", 255.0, 290.0),
     ("pink", 290.0, 345.0),
 )
+ACHROMATIC = ("white", "grey", "black")
 CHROMA_MIN_S = 0.25  # saturation below which a pixel counts as achromatic
 CHROMA_MIN_V = 0.15  # value below which a pixel counts as black whatever its hue
-WHITE_MIN_V = 0.55  # 90th percentile of an achromatic object's value: white above, grey below (a white mug
-#                    seen mostly from its shaded side is ~0.64, the grey pot ~0.40)
-BLACK_MAX_V = 0.18  # ... black below
+# Achromatic names without surface orientations (glass blobs, backends that give none): the 90th
+# percentile of the value, white above WHITE_MIN_V, black below BLACK_MAX_V, grey between (a white mug
+# seen mostly from its shaded side is ~0.64, the grey pot ~0.40).
+WHITE_MIN_V = 0.55
+BLACK_MAX_V = 0.18
+# With orientations (``n_z``: the z of each pixel's surface normal in the map, turned towards the
+# camera): a surface's brightness is its reflectance times its lighting, and the lighting depends on
+# which way it faces. Measured on a colour chart under the simulated room's lights (train-split shapes
+# recoloured white, grey and black, dev rooms 200-202, 36 scan views each): a side face is 0.58 x as
+# bright as a top face of the same colour (grey 0.37 / 0.64, black 0.085 / 0.15, in the 90th
+# percentiles of the value), so a pixel's value divided by SIDE_SHADE + (1 - SIDE_SHADE) n_z (at least
+# AMBIENT_SHADE, a face turned down) is its colour's brightness, wherever it faces. Its median over an
+# object's achromatic pixels (a black car's white cabin is the minority; a shaded white mug is still
+# white) was 0.98 / 0.62 / 0.14 for white / grey / black over the chart's views; the names split at the
+# geometric means of neighbouring medians.
+SIDE_SHADE = 0.58
+AMBIENT_SHADE = 0.3  # the room's ambient light: a face turned away from every lamp
+WHITE_MIN_B = 0.78  # sqrt(0.98 * 0.62)
+BLACK_MAX_B = 0.29  # sqrt(0.62 * 0.14)
+MIN_ORIENTED = 0.3  # the fraction of achromatic pixels with an orientation that the rule needs
 CHROMATIC_WINS = 0.3  # a mask with at least this fraction of coloured pixels takes a chromatic name
 
 
@@ -94,28 +112,52 @@ def pixel_colour_classes(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cls, v
 
 
-def colour_scores(rgb: np.ndarray) -> dict[str, float]:
+def achromatic_name(v: np.ndarray, n_z: np.ndarray | None = None) -> str:
+    """White, grey or black for achromatic pixels of value ``v`` (N,) in [0, 1], with ``n_z`` (N,) the
+    map z of their surface normals turned towards the camera (NaN where unknown): the median
+    shading-corrected brightness where at least :data:`MIN_ORIENTED` of them have an orientation, else
+    the 90th percentile of the value."""
+    v = np.asarray(v, float).ravel()
+    if n_z is not None:
+        nz = np.asarray(n_z, float).ravel()
+        ok = np.isfinite(nz)
+        if ok.sum() >= max(3, MIN_ORIENTED * len(v)):
+            shade = np.clip(SIDE_SHADE + (1.0 - SIDE_SHADE) * nz[ok], AMBIENT_SHADE, 1.0)
+            b = float(np.median(v[ok] / shade))
+            return "white" if b >= WHITE_MIN_B else ("black" if b < BLACK_MAX_B else "grey")
+    v90 = float(np.percentile(v, 90))
+    return "white" if v90 >= WHITE_MIN_V else ("black" if v90 < BLACK_MAX_V else "grey")
+
+
+def colour_scores(rgb: np.ndarray, n_z: np.ndarray | None = None) -> dict[str, float]:
     """Fractions over :data:`PALETTE` of the pixels ``rgb`` (N, 3) uint8 of one object. Chromatic
-    pixels vote their hue class; the achromatic ones all go to white, grey or black by the 90th
-    percentile of their value (a shaded white surface is mid-grey, its lit side is not)."""
+    pixels vote their hue class; the achromatic ones all go to white, grey or black
+    (:func:`achromatic_name`; ``n_z`` (N,): each pixel's surface normal's map z, turned towards the
+    camera, NaN where unknown: :func:`view_normal_z`)."""
     cls, v = pixel_colour_classes(rgb)
     n = max(1, len(cls))
     counts = np.bincount(cls[cls >= 0], minlength=len(PALETTE)).astype(float)
     ach = cls < 0
     if ach.any():
-        v90 = float(np.percentile(v[ach], 90))
-        name = "white" if v90 >= WHITE_MIN_V else ("black" if v90 < BLACK_MAX_V else "grey")
+        name = achromatic_name(v[ach], None if n_z is None else np.asarray(n_z, float).ravel()[ach])
         counts[PALETTE.index(name)] += float(ach.sum())
     return {c: float(x) / n for c, x in zip(PALETTE, counts, strict=True)}
+
+
+def view_normal_z(P: np.ndarray, normals: np.ndarray, ok: np.ndarray, cam_xyz) -> np.ndarray:
+    """The map z (H, W) of each pixel's surface normal turned towards the camera at ``cam_xyz``
+    (``P``, ``normals``: map-frame point and normal images; NaN where ``ok`` is False)."""
+    towards = np.einsum("hwk,hwk->hw", normals, np.asarray(cam_xyz, float) - P) >= 0
+    return np.where(ok, np.where(towards, normals[..., 2], -normals[..., 2]), np.nan)
 
 
 def colour_name(scores: dict[str, float]) -> str:
     """The object's colour: its main chromatic colour when at least :data:`CHROMATIC_WINS` of it is
     coloured (a red toy car with a white cabin and black wheels is red), else its achromatic name."""
-    chrom = {c: scores.get(c, 0.0) for c in PALETTE if c not in ("white", "grey", "black")}
+    chrom = {c: scores.get(c, 0.0) for c in PALETTE if c not in ACHROMATIC}
     if sum(chrom.values()) >= CHROMATIC_WINS:
         return argmax_key(chrom)
-    return argmax_key({c: scores.get(c, 0.0) for c in ("white", "grey", "black")})
+    return argmax_key({c: scores.get(c, 0.0) for c in ACHROMATIC})
 
 
 # ---- shape ---------------------------------------------------------------------------------------
@@ -491,6 +533,7 @@ class ClassicalSegmenter(Segmenter):
         depth = np.nan_to_num(np.asarray(view.depth, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
         P, valid = lift_view(view, depth)
         normals, nok = point_image_normals(P, valid, depth)
+        nz_img = view_normal_z(P, normals, nok, np.asarray(view.T_map_cam)[:3, 3]).ravel()  # for colour names
         planes, inliers = find_support_planes(
             P,
             valid,
@@ -572,7 +615,7 @@ class ClassicalSegmenter(Segmenter):
             mask = np.zeros(H * W, bool)
             mask[pix] = True
             mask = mask.reshape(H, W)
-            cs = colour_scores(rgb[pix])
+            cs = colour_scores(rgb[pix], nz_img[pix])
             feat = shape_features(cp, planes[pk].height)
             cats, kind = category_scores(feat)
             rows, cols = np.divmod(pix, W)

@@ -94,3 +94,21 @@ class Appearance:
 
 
 __all__ = ["Appearance", "AppearanceConfig"]
+
+
+def paint_objects(sim, colour: str) -> int:
+    """A colour chart: every object's own-coloured geoms (not a sponge's scourer, a duck's beak or a
+    car's cabin) painted the palette colour ``colour``, in the simulator's model. Returns how many
+    geoms changed. For measuring how a colour is named on every shape (``bench_tamma_recognition
+    --recolour``); ``sim.object_specs`` keep their own colours."""
+    from tamma_lerobot.objects.shapes import COLOURS
+
+    if colour not in COLOURS:
+        raise ValueError(f"paint_objects: {colour!r} is not a palette colour; use one of {sorted(COLOURS)}")
+    m, n = sim.model, 0
+    for g, owner in enumerate(sim._geom_owner):
+        spec = sim.object_specs.get(owner)
+        if spec is not None and np.allclose(m.geom_rgba[g][:3], COLOURS[spec.colour], atol=0.02):
+            m.geom_rgba[g][:3] = COLOURS[colour]
+            n += 1
+    return n

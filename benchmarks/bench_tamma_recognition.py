@@ -191,7 +191,7 @@ def table(rows: list[dict]) -> str:
         cat = sum(o["noun_ok"] for o in found)
         named = sum(o["colour_ok"] and o["noun_ok"] for o in found)
         asked = Counter(o.get("query") for o in objs)
-        unseen = sum(o.get("seen_px") == 0 for o in objs)
+        unseen = sum(o.get("seen_px") == 0 for o in objs) if any("seen_px" in o for o in objs) else "-"
         secs = sorted(r["perception_s"] for r in rs)
         seeds = sorted(r["seed"] for r in rs)
         commits = ", ".join(sorted({r["commit"] for r in rs}))

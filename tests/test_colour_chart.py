@@ -11,7 +11,11 @@ import pytest
 pytestmark = pytest.mark.mujoco
 
 
-def _named(colour: str, use_orientation: bool) -> tuple[int, int]:
+def _named(colour: str | None, use_orientation: bool, seed: int = 204, categories=None,
+           subscenes=("table_0", "table_1"), n_views: int = 6) -> tuple[int, int]:
+    """(views whose mask of an object is named its colour, such views): every object painted
+    ``colour`` (None: as they are), the masks of ``categories`` (default: all but sponges and toys,
+    whose scourer or cabin is not painted)."""
     from tamma_lerobot.perception.segmentation import classical
     from tamma_lerobot.sim.tamma_room import TammaRoomSim
     from tamma_lerobot.sim.tamma_room.appearance import paint_objects
@@ -19,11 +23,12 @@ def _named(colour: str, use_orientation: bool) -> tuple[int, int]:
 
     # dev seed 204 of the three-table generated room, train-split objects (the chart's constants
     # were measured on dev rooms 200-202)
-    sim = TammaRoomSim(layout="tables_3", seed=204, width=160, height=120, max_render_size=(320, 240),
+    sim = TammaRoomSim(layout="tables_3", seed=seed, width=160, height=120, max_render_size=(320, 240),
                        objects="families", split="train")
     try:
-        assert paint_objects(sim, colour) > 10
-        views = sim_scan(sim, n_views=6, room_views=0, size=(320, 240), subscenes=["table_0", "table_1"])
+        if colour is not None:
+            assert paint_objects(sim, colour) > 10
+        views = sim_scan(sim, n_views=n_views, room_views=0, size=(320, 240), subscenes=list(subscenes))
         seg = classical.ClassicalSegmenter()
         ok = n = 0
         for v in views:
@@ -32,14 +37,15 @@ def _named(colour: str, use_orientation: bool) -> tuple[int, int]:
             for m in seg.segment(v).masks:
                 lab = np.bincount(labels["labels"][m.mask], minlength=len(names)).argmax()
                 spec = sim.object_specs.get(names[lab])
-                # a sponge's green scourer, a car's white cabin: not the painted colour's to name
-                if spec is None or spec.category in ("sponge", "toy") or m.mask.sum() < 60:
+                if spec is None or m.mask.sum() < 60:
+                    continue
+                if (spec.category not in categories) if categories else spec.category in ("sponge", "toy"):
                     continue
                 if use_orientation:
                     name = m.colour
                 else:
                     name = classical.colour_name(classical.colour_scores(np.asarray(v.rgb)[m.mask]))
-                ok += name == colour
+                ok += name == (colour or spec.colour)
                 n += 1
         return ok, n
     finally:
@@ -58,3 +64,17 @@ def test_grey_objects_are_named_grey_whichever_way_they_face():
 def test_white_and_black_objects_keep_their_names(colour):
     ok, n = _named(colour, use_orientation=True)
     assert n >= 20 and ok >= 0.85 * n, f"{ok}/{n} {colour} views named {colour}"
+
+
+def test_a_sponge_is_named_by_its_body_not_its_scourer():
+    """The sponges of dev rooms 204 and 206 (blue, yellow and green bodies, a green scourer on top):
+    named by their sides' hue, not the top's that fills most of a view from above (all pixels
+    voting: 10 of 28 views right)."""
+    tables = ("table_0", "table_1", "table_2")
+    ok = n = ok_all = 0
+    for seed in (204, 206):
+        a, m = _named(None, use_orientation=True, seed=seed, categories=("sponge",), subscenes=tables, n_views=12)
+        b, _ = _named(None, use_orientation=False, seed=seed, categories=("sponge",), subscenes=tables, n_views=12)
+        ok, n, ok_all = ok + a, n + m, ok_all + b
+    assert n >= 20 and ok >= 0.8 * n, f"{ok}/{n} sponge views named right"
+    assert ok_all < 0.6 * n, "all pixels voting names these right: the check would not tell the rules apart"

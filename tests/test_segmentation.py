@@ -448,3 +448,16 @@ def test_view_normal_z_turns_normals_towards_the_camera():
     nz = view_normal_z(P, n, ok, (0.0, 0.0, 1.0))  # the camera above
     assert np.allclose(nz[0], [1.0, 1.0]) and nz[1, 0] == pytest.approx(0.6) and np.isnan(nz[1, 1])
     assert np.allclose(view_normal_z(P, n, ok, (0.0, 0.0, -1.0))[0], [-1.0, -1.0])  # from below
+
+
+def test_an_object_takes_its_sides_hue_where_its_sides_show():
+    """A yellow sponge with a green scourer on top, seen from above: the top fills most of the view.
+    Its sides are yellow; without orientations the top's green wins."""
+    top, side = _px((30, 160, 55), 300), _px((240, 205, 25), 60)
+    px = np.concatenate([top, side])
+    nz = np.r_[np.full(300, 1.0), np.full(60, 0.1)]
+    assert colour_name(colour_scores(px)) == "green"
+    assert colour_name(colour_scores(px, nz)) == "yellow"
+    assert colour_name(colour_scores(top, np.full(300, 1.0))) == "green"  # no sides: all pixels vote
+    # too few side pixels (an edge's noisy normals): all pixels vote
+    assert colour_name(colour_scores(np.concatenate([top, side[:10]]), np.r_[np.full(300, 1.0), np.full(10, 0.1)])) == "green"

@@ -569,18 +569,19 @@ def _build_instance(
     masks = [segs[v].masks[j] for v, j in tr.members]
     w = np.array([max(1, m.n_pixels) * max(1e-3, m.confidence) for m in masks], float)
     # colour from the fused voxels (each surface patch once, lit or shaded as it is), mixed with the
-    # masks' own scores (a backend may know better than HSV). A voxel's surface has no side to face
-    # the light from, so which of white, grey and black the voxels' achromatic share is, the masks say
-    # (their pixels know which way they face: classical.achromatic_name)
+    # masks' own scores (a backend may know better than HSV). A voxel has no orientation, so how the
+    # voxels' achromatic share splits into white, grey and black and their chromatic share into hues,
+    # the masks say (their pixels know which way they face: classical.colour_scores)
     vox_col = colour_scores(cols)
     mask_col = {
         c: float(sum(wi * m.colour_scores.get(c, 0.0) for wi, m in zip(w, masks, strict=True)) / w.sum())
         for c in PALETTE
     }
-    ach_mask = sum(mask_col[c] for c in ACHROMATIC)
-    if ach_mask > 0:
-        ach_vox = sum(vox_col[c] for c in ACHROMATIC)
-        vox_col.update({c: ach_vox * mask_col[c] / ach_mask for c in ACHROMATIC})
+    for group in (ACHROMATIC, tuple(c for c in PALETTE if c not in ACHROMATIC)):
+        in_masks = sum(mask_col[c] for c in group)
+        if in_masks > 0:
+            in_vox = sum(vox_col[c] for c in group)
+            vox_col.update({c: in_vox * mask_col[c] / in_masks for c in group})
     col = {c: 0.5 * vox_col[c] + 0.5 * mask_col[c] for c in PALETTE}
     view_cat = {
         c: float(sum(wi * m.category_scores.get(c, 0.0) for wi, m in zip(w, masks, strict=True)) / w.sum())

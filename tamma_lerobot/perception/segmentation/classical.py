@@ -88,6 +88,8 @@ AMBIENT_SHADE = 0.3  # the room's ambient light: a face turned away from every l
 WHITE_MIN_B = 0.78  # sqrt(0.98 * 0.62)
 BLACK_MAX_B = 0.29  # sqrt(0.62 * 0.14)
 MIN_ORIENTED = 0.3  # the fraction of achromatic pixels with an orientation that the rule needs
+SIDE_NZ = 0.5  # a pixel on an object's side: its surface normal within 30 deg of horizontal
+MIN_SIDE_PIXELS = 20  # the side pixels a hue split needs (a few rows of a 320x240 view)
 CHROMATIC_WINS = 0.3  # a mask with at least this fraction of coloured pixels takes a chromatic name
 
 
@@ -132,12 +134,21 @@ def achromatic_name(v: np.ndarray, n_z: np.ndarray | None = None) -> str:
 def colour_scores(rgb: np.ndarray, n_z: np.ndarray | None = None) -> dict[str, float]:
     """Fractions over :data:`PALETTE` of the pixels ``rgb`` (N, 3) uint8 of one object. Chromatic
     pixels vote their hue class; the achromatic ones all go to white, grey or black
-    (:func:`achromatic_name`; ``n_z`` (N,): each pixel's surface normal's map z, turned towards the
-    camera, NaN where unknown: :func:`view_normal_z`)."""
+    (:func:`achromatic_name`). With ``n_z`` (N,: each pixel's surface normal's map z, turned towards
+    the camera, NaN where unknown: :func:`view_normal_z`), the hues are split as the object's sides
+    have them where its sides show (:data:`SIDE_NZ`): an object's body is its colour, its top may
+    carry another (a sponge's green scourer fills most of a view from above)."""
     cls, v = pixel_colour_classes(rgb)
     n = max(1, len(cls))
-    counts = np.bincount(cls[cls >= 0], minlength=len(PALETTE)).astype(float)
-    ach = cls < 0
+    chrom = cls >= 0
+    counts = np.bincount(cls[chrom], minlength=len(PALETTE)).astype(float)
+    if n_z is not None and chrom.any():
+        nz = np.asarray(n_z, float).ravel()
+        side = chrom & (np.abs(np.nan_to_num(nz, nan=1.0)) < SIDE_NZ)
+        if side.sum() >= MIN_SIDE_PIXELS:
+            side_counts = np.bincount(cls[side], minlength=len(PALETTE)).astype(float)
+            counts = side_counts * (chrom.sum() / side.sum())
+    ach = ~chrom
     if ach.any():
         name = achromatic_name(v[ach], None if n_z is None else np.asarray(n_z, float).ravel()[ach])
         counts[PALETTE.index(name)] += float(ach.sum())

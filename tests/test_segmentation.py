@@ -99,6 +99,11 @@ def _box(lx, ly, lz, n=4000, rng=None):
         (lambda: _box(0.05, 0.05, 0.05), "cube"),
         (lambda: _box(0.09, 0.06, 0.03), "sponge"),
         (lambda: _box(0.30, 0.22, 0.12) * [1, 1, 1], "basket"),
+        # sizes outside the train family's (cubes of 4-6 cm): the proportions decide, not the size
+        (lambda: _box(0.07, 0.07, 0.07), "cube"),
+        (lambda: _box(0.032, 0.032, 0.032), "cube"),
+        (lambda: _cylinder(0.029, 0.075, True), "cup"),
+        (lambda: _box(0.10, 0.066, 0.053), "toy"),  # a toy car's proportions stay a toy's
     ],
 )
 def test_shape_categories_of_synthetic_primitives(points, expect):

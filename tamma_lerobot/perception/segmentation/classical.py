@@ -198,7 +198,14 @@ def _prototypes() -> tuple[tuple[str, str | None, tuple[float, float, float], fl
 
 
 PROTOTYPES = _prototypes()
-SIZE_SIGMA = 0.22  # log-size tolerance of a prototype (~ +-25 %)
+SIZE_SIGMA = 0.22  # log tolerance of a prototype's proportions (length : width : height, ~ +-25 %)
+# ... and of its overall scale, looser: a test split draws sizes outside the train family's ranges on
+# purpose (a 7 cm cube against the train's 4-6 cm is nearer a toy car's size than the 5 cm cube's),
+# and the proportions tell a cube from a car where the size does not. Chosen on the dev rooms 200-209
+# (train objects): categories right 135/145 at 0.22 (one tolerance for both), 136 at 0.28, 134 at
+# 0.35 (a pot seen without its handles is a large bowl)
+SCALE_SIGMA = 0.28
+_DIM_W = np.array([1.0, 1.0, 1.5])  # length, width, height weights (height: the most telling)
 ROUND = ("cup", "mug", "bottle", "plate", "bowl", "pot")  # round bodies: scored on a fitted circle when one fits
 
 
@@ -324,9 +331,11 @@ def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | Non
         if cat in ROUND and dia > 0 and dia > W0:  # a partly seen round body: its fitted circle
             L, W, fill = max(L0, dia) if cat == "mug" else dia, dia, pfill
         Hc = max(H, ph) if feat.get("height_lower_bound") else H  # a cut-off object: at least H tall
-        d2 = (
-            (math.log(L / pl)) ** 2 + (math.log(W / pw)) ** 2 + 1.5 * (math.log(Hc / ph)) ** 2
-        ) / SIZE_SIGMA**2
+        # log-size differences split into a common scale and the shape left over (orthogonal under
+        # the weights): the shape is the category's, the scale varies more than any one family shows
+        dl = np.array([math.log(L / pl), math.log(W / pw), math.log(Hc / ph)])
+        scale = float(_DIM_W @ dl) / _DIM_W.sum()
+        d2 = float(_DIM_W @ (dl - scale) ** 2) / SIZE_SIGMA**2 + float(_DIM_W.sum()) * scale**2 / SCALE_SIGMA**2
         d2 += ((fill - pfill) / 0.12) ** 2
         d2 += ((feat["hollow"] - phollow) / 0.45) ** 2
         d2 += ((feat["handle"] - phandle) / 0.5) ** 2

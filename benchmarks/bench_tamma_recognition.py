@@ -167,6 +167,12 @@ def one_room(seed: int, a, cache: Path) -> dict:
         env.close()
 
 
+#: tag suffixes of runs of earlier code on the same rooms, oldest first: "-before" (before the
+#: orientation-aware achromatic names, or before the change a row names), "-achromatic" (before the side
+#: hues), "-sides" (before the scale-tolerant categories)
+STAGES = ("-before", "-achromatic", "-sides")
+
+
 def _key(r: dict) -> tuple:
     return r["tag"], r["split"], r["seed"], r.get("recolour")
 
@@ -177,11 +183,21 @@ def table(rows: list[dict]) -> str:
              "5 cm, one to one); its name is right when the instance's colour and category (a toy's kind) are the "
              "object's. Generated rooms with object families, D435-like noise, 12 scan views per table at 320x240, "
              "the policy's classical segmenter, shape-prior depth completion, registration and fusion. "
-             f"Machine: {cpu_line()}.", "",
+             f"Machine: {cpu_line()}. A *chart* run paints every object one colour (`--recolour`: train shapes, "
+             "dev rooms), so its query column is no measure (most objects share their name); *before* rows ran the "
+             "code before the orientation-aware names on the same rooms (`held-out-2-before`: before the scale-tolerant "
+             "categories), *-achromatic* before the side hues, *-sides* before the scale-tolerant categories.", "",
              "| run | split | commit | rooms | objects | in no scan view | found | colour right (of found) | category right (of found) | "
              "named right (of all) | the query finds it (of all) | median perception s |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    runs = list(dict.fromkeys((r["tag"], r["split"]) for r in rows))  # a chart run has its own tag
+    # the train split first, charts after their dev rooms, then by first seed; a run's earlier stages
+    # (STAGES: the code before one of this work's changes) above it
+    stage = lambda tag: next((i for i, x in enumerate(STAGES) if tag.endswith(x)), len(STAGES))  # noqa: E731
+    first = {k: min(r["seed"] for r in rows if (r["tag"], r["split"]) == k) for k in
+             dict.fromkeys((r["tag"], r["split"]) for r in rows)}
+    chart = {(r["tag"], r["split"]): bool(r.get("recolour")) for r in rows}
+    runs = sorted(first, key=lambda k: (k[1] != "train", chart[k], first[k], k[0].removesuffix("-before") if chart[k] else "",
+                                        stage(k[0]), k[0]))
     details = []
     for tag, split in runs:
         rs = [r for r in rows if (r["tag"], r["split"]) == (tag, split)]
@@ -198,7 +214,8 @@ def table(rows: list[dict]) -> str:
         pct = lambda x, n: f"{x}/{n} ({100 * x / max(1, n):.0f}%)"  # noqa: E731
         lines.append(f"| {tag} (seeds {seeds[0]}-{seeds[-1]}, {rs[0]['layout']}) | {split} | {commits} | {len(rs)} | "
                      f"{len(objs)} | {unseen} | {pct(len(found), len(objs))} | {pct(col, len(found))} | {pct(cat, len(found))} | "
-                     f"{pct(named, len(objs))} | {pct(asked['ok'], len(objs))} | {secs[len(secs) // 2]:.1f} |")
+                     f"{pct(named, len(objs))} | {'-' if rs[0].get('recolour') else pct(asked['ok'], len(objs))} | "
+                     f"{secs[len(secs) // 2]:.1f} |")
         by_col = Counter(o["colour"] for o in objs)
         ok_col = Counter(o["colour"] for o in found if o["colour_ok"])
         conf_col = Counter(f"{o['colour']} -> {o['as_colour']}" for o in found if not o["colour_ok"])
@@ -206,6 +223,10 @@ def table(rows: list[dict]) -> str:
         found_noun = Counter(o["noun"] for o in found)
         ok_noun = Counter(o["noun"] for o in found if o["noun_ok"])
         conf_noun = Counter(f"{o['noun']} -> {o['as_noun']}" for o in found if not o["noun_ok"])
+        if rs[0].get("recolour"):  # a chart: one colour, the same shapes as its dev rooms
+            details += ["", f"**{tag}**: colour confusions: "
+                        + (", ".join(f"{k} ({n})" for k, n in conf_col.most_common()) or "none") + "."]
+            continue
         details += ["", f"**{tag}, {split} split**: colour right per colour (of all objects of that colour): "
                     + ", ".join(f"{c} {ok_col[c]}/{n}" for c, n in sorted(by_col.items())) + ".",
                     "Found and category right per category: "
@@ -214,10 +235,12 @@ def table(rows: list[dict]) -> str:
                     "Colour confusions: " + (", ".join(f"{k} ({n})" for k, n in conf_col.most_common()) or "none") + ".",
                     "Category confusions: " + (", ".join(f"{k} ({n})" for k, n in conf_noun.most_common()) or "none")
                     + ".",
-                    "The query on the objects' own words: " + ", ".join(f"{k} {n}" for k, n in asked.most_common())
-                    + "; not found by it: " + (", ".join(sorted(f"{o['colour']} {o['noun']} ({o['query']})"
-                                                                for o in objs if o.get("query") != "ok")) or "none")
-                    + "."]
+                    *([] if rs[0].get("recolour") else [
+                        "The query on the objects' own words: " + ", ".join(f"{k} {n}" for k, n in asked.most_common())
+                        + "; not found by it: " + (", ".join(
+                            f"{k}" + (f" x{n}" if n > 1 else "") for k, n in sorted(Counter(
+                                f"{o['colour']} {o['noun']} ({o['query']})" for o in objs if o.get("query") != "ok").items()))
+                            or "none") + "."])]
     return "\n".join(lines + details)
 
 

@@ -99,6 +99,16 @@ def test_views_put_the_camera_where_planned_and_aim_at_the_target(planner):
     assert not any(planner.in_collision(v.q) for v in views if v.station == views[-1].station)
 
 
+def test_every_station_gets_its_share_of_the_views(planner):
+    """12 views from 5 stations: 3, 3, 2, 2, 2. Cutting one list of 3 per station at 12 left the
+    fifth station (a side of the table) without a view."""
+    grid = room_with_table()
+    target = ScanTarget("t", 0.0, 0.0, 0.74)
+    views = plan_views(planner, grid, target, n_views=12, n_stations=5)
+    per = np.bincount([v.station for v in views], minlength=5)
+    assert len(views) == 12 and len(per) == 5 and per.min() >= 2, per
+
+
 def test_room_views(planner):
     grid = room_with_table((1.5, 1.5))
     views = plan_room_views(planner, grid, (-1.0, -1.0, math.pi / 4), n_views=3)

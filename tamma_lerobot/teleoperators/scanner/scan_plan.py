@@ -146,8 +146,10 @@ def plan_views(planner, grid, target: ScanTarget, n_views: int = 20, n_stations:
     """About ``n_views`` views of ``target``: ``n_stations`` stations x (heights x lateral offsets),
     each solved by collision-free IK; views the arm cannot reach are dropped."""
     stations = find_stations(grid, target, n_stations)
-    per = max(1, math.ceil(n_views / len(stations)))
-    offsets = [(h, lat) for h in heights_m for lat in lateral_m][:per]
+    # every station gets its share: n_views // stations each, one more for the first n_views % stations
+    # (cutting the list at n_views dropped the last stations' views, so a side of the table went unseen)
+    share, extra = divmod(max(1, n_views), len(stations))
+    offsets_all = [(h, lat) for h in heights_m for lat in lateral_m]
     T_hand_tcp = _T_hand_tcp()
     aim = np.array([target.x, target.y, target.z])
     views: list[ScanView] = []
@@ -155,7 +157,7 @@ def plan_views(planner, grid, target: ScanTarget, n_views: int = 20, n_stations:
         set_station_scene(planner, grid, target, base)
         T_map_arm = geometry.T_map_arm(base)
         c, s = math.cos(base[2]), math.sin(base[2])
-        for h, lat in offsets:
+        for h, lat in offsets_all[: max(1, share + (si < extra))]:
             mount = T_map_arm[:3, 3]
             cam = mount + forward_m * np.array([c, s, 0.0]) + lat * np.array([-s, c, 0.0])
             cam[2] = target.z + h

@@ -167,10 +167,10 @@ def one_room(seed: int, a, cache: Path) -> dict:
         env.close()
 
 
-#: tag suffixes of runs of earlier code on the same rooms, oldest first: "-before" (before the
-#: orientation-aware achromatic names, or before the change a row names), "-achromatic" (before the side
-#: hues), "-sides" (before the scale-tolerant categories)
-STAGES = ("-before", "-achromatic", "-sides")
+#: tag suffixes of runs of this work's earlier code on the same rooms, oldest first: "-before" (none of
+#: it), "-achromatic" (the orientation-aware white/grey/black), "-sides" (and the side hues),
+#: "-categories" (and the scale-tolerant categories); no suffix: all of it (and the scan's station share)
+STAGES = ("-before", "-achromatic", "-sides", "-categories")
 
 
 def _key(r: dict) -> tuple:
@@ -184,9 +184,10 @@ def table(rows: list[dict]) -> str:
              "object's. Generated rooms with object families, D435-like noise, 12 scan views per table at 320x240, "
              "the policy's classical segmenter, shape-prior depth completion, registration and fusion. "
              f"Machine: {cpu_line()}. A *chart* run paints every object one colour (`--recolour`: train shapes, "
-             "dev rooms), so its query column is no measure (most objects share their name); *before* rows ran the "
-             "code before the orientation-aware names on the same rooms (`held-out-2-before`: before the scale-tolerant "
-             "categories), *-achromatic* before the side hues, *-sides* before the scale-tolerant categories.", "",
+             "dev rooms), so its query column is no measure (most objects share their name). Runs of one name are the "
+             "same rooms at successive code: *-before* without this work's changes, *-achromatic* with the "
+             "orientation-aware white, grey and black, *-sides* and the side hues, *-categories* and the "
+             "scale-tolerant categories, no suffix all of them and the scan's station share.", "",
              "| run | split | commit | rooms | objects | in no scan view | found | colour right (of found) | category right (of found) | "
              "named right (of all) | the query finds it (of all) | median perception s |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]

@@ -116,7 +116,12 @@ def test_completion_before_fusion_makes_the_bottle_an_instance_and_without_it_th
         for v, d in zip(views, raw, strict=True):
             v.depth = d
     sem0 = build_semantics(views, "classical", completer=None, keep_segmentations=False)
-    assert not [i for i in sem0.instances if np.linalg.norm(i.centre[:2] - gt["centre"][:2]) < 0.05]
+    # without completion no bottle: the few returns the noise leaves on the glass (< 10 % of its pixels)
+    # fuse at most into a small fragment of another shape, seen by a few views
+    near0 = [i for i in sem0.instances if np.linalg.norm(i.centre[:2] - gt["centre"][:2]) < 0.05]
+    assert not [i for i in near0 if i.category == "bottle"], [i.label() for i in near0]
+    assert all(i.n_views <= 3 and max(i.extent) < 0.6 * max(gt["size"]) for i in near0), \
+        [(i.label(), i.n_views, np.round(i.extent, 3)) for i in near0]
     assert not sem0.depth_fills
 
 

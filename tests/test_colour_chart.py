@@ -78,3 +78,11 @@ def test_a_sponge_is_named_by_its_body_not_its_scourer():
         ok, n, ok_all = ok + a, n + m, ok_all + b
     assert n >= 20 and ok >= 0.8 * n, f"{ok}/{n} sponge views named right"
     assert ok_all < 0.6 * n, "all pixels voting names these right: the check would not tell the rules apart"
+
+
+def test_paint_objects_refuses_a_colour_outside_the_palette(room_sim):
+    from tamma_lerobot.sim.tamma_room.appearance import paint_objects
+
+    sim = room_sim("three_tables")
+    with pytest.raises(ValueError, match="not a palette colour"):
+        paint_objects(sim, "magenta")

@@ -114,22 +114,12 @@ def match(objects: list[dict], instances: list, tol: float, semantics=None) -> l
 
 def recolour(env, colour: str, seed: int) -> None:
     """A colour chart: every object painted ``colour`` (``appearance.paint_objects``), and the
-    episode's scan recorded again (with the same depth noise) so perception sees the painted room."""
-    from tamma_lerobot import rig as rigs
+    episode's scan recorded again through the same camera so perception sees the painted room."""
     from tamma_lerobot.sim.tamma_room.appearance import paint_objects
-    from tamma_lerobot.sim.tamma_room.scan import sim_scan
-    from tamma_lerobot.sim.tamma_room.sensor_noise import noisy_depth
+    from tamma_lerobot.sim.tamma_room.base_map import sim_base_map
 
     paint_objects(env.sim, colour)
-    views = sim_scan(env.sim, n_views=env.scan_views, room_views=env.room_views, size=env.scan_size)
-    if env.noise:
-        rng = np.random.default_rng([seed, 7])
-        for v in views:
-            v.depth = noisy_depth(env.sim, v, rng).astype(np.float32)
-    if env._appearance is not None:
-        for v in views:
-            v.rgb = env._appearance.rgb(v.rgb)
-    rigs.publish(env.rig, "scan", {"key": f"chart-{colour}/{env._room_key()}", "views": views})
+    env.record_scan(seed, sim_base_map(env.sim), key_prefix=f"chart-{colour}/")
 
 
 def one_room(seed: int, a, cache: Path) -> dict:

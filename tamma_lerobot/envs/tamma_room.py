@@ -243,7 +243,6 @@ class TammaRoomEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         from tamma_lerobot.sim.tamma_room.base_map import sim_base_map
         from tamma_lerobot.sim.tamma_room.oracle import oracle_runner, sample_tasks, task_infeasible, task_objects
-        from tamma_lerobot.sim.tamma_room.scan import driven_scan, sim_scan
 
         super().reset(seed=seed)
         seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
@@ -283,6 +282,23 @@ class TammaRoomEnv(gym.Env):
 
             self._appearance = Appearance(np.random.default_rng([seed, 3]))
             self._appearance.apply(self.sim)
+        self.record_scan(seed, base_map)
+        obs = self._observation()
+        # the instruction is given now: CPU and wall time of the episode count from here (the scan is
+        # the robot's own recording, and the memory built from it is cached)
+        self._clock0 = (time.process_time(), time.perf_counter())
+        info = self._info(False)
+        if self._scan_report is not None:
+            info["scan"] = self._scan_report
+        return obs, info
+
+    def record_scan(self, seed: int, base_map, key_prefix: str = "") -> list:
+        """Record the episode's scan of the room as it stands (rendered at the planned views, or by
+        driving), through the episode's camera (depth noise, appearance, pose errors), and publish it
+        on the rig for the policy. ``reset`` calls it; a benchmark that changes the room after reset
+        (a colour chart) calls it again with its own ``key_prefix`` for the scan's cache key."""
+        from tamma_lerobot.sim.tamma_room.scan import driven_scan, sim_scan
+
         self._scan_report = None
         if not self.scan_views:
             views = []
@@ -310,15 +326,8 @@ class TammaRoomEnv(gym.Env):
                 true_base = v.meta["base_pose"]
                 v.T_map_cam = self._pose_errors.T_map_cam(v.T_map_cam, true_base)
                 v.meta["base_pose"] = tuple(float(x) for x in self._pose_errors.base_pose(true_base))
-        rigs.publish(self.rig, "scan", {"key": self._room_key(), "views": views})
-        obs = self._observation()
-        # the instruction is given now: CPU and wall time of the episode count from here (the scan is
-        # the robot's own recording, and the memory built from it is cached)
-        self._clock0 = (time.process_time(), time.perf_counter())
-        info = self._info(False)
-        if self._scan_report is not None:
-            info["scan"] = self._scan_report
-        return obs, info
+        rigs.publish(self.rig, "scan", {"key": key_prefix + self._room_key(), "views": views})
+        return views
 
     def _room_key(self) -> str:
         """What names the episode's room for caches of its scan: layout and seed, and for object

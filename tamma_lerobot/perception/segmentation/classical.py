@@ -140,17 +140,17 @@ def colour_scores(rgb: np.ndarray, n_z: np.ndarray | None = None) -> dict[str, f
     carry another (a sponge's green scourer fills most of a view from above)."""
     cls, v = pixel_colour_classes(rgb)
     n = max(1, len(cls))
+    nz = None if n_z is None else np.asarray(n_z, float).ravel()
     chrom = cls >= 0
     counts = np.bincount(cls[chrom], minlength=len(PALETTE)).astype(float)
-    if n_z is not None and chrom.any():
-        nz = np.asarray(n_z, float).ravel()
+    if nz is not None and chrom.any():
         side = chrom & (np.abs(np.nan_to_num(nz, nan=1.0)) < SIDE_NZ)
         if side.sum() >= MIN_SIDE_PIXELS:
             side_counts = np.bincount(cls[side], minlength=len(PALETTE)).astype(float)
             counts = side_counts * (chrom.sum() / side.sum())
     ach = ~chrom
     if ach.any():
-        name = achromatic_name(v[ach], None if n_z is None else np.asarray(n_z, float).ravel()[ach])
+        name = achromatic_name(v[ach], None if nz is None else nz[ach])
         counts[PALETTE.index(name)] += float(ach.sum())
     return {c: float(x) / n for c, x in zip(PALETTE, counts, strict=True)}
 
@@ -205,7 +205,7 @@ SIZE_SIGMA = 0.22  # log tolerance of a prototype's proportions (length : width 
 # (train objects): categories right 135/145 at 0.22 (one tolerance for both), 136 at 0.28, 134 at
 # 0.35 (a pot seen without its handles is a large bowl)
 SCALE_SIGMA = 0.28
-_DIM_W = np.array([1.0, 1.0, 1.5])  # length, width, height weights (height: the most telling)
+H_WEIGHT = 1.5  # the height's weight against length and width (1 each): the most telling of the three
 ROUND = ("cup", "mug", "bottle", "plate", "bowl", "pot")  # round bodies: scored on a fitted circle when one fits
 
 
@@ -333,9 +333,10 @@ def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | Non
         Hc = max(H, ph) if feat.get("height_lower_bound") else H  # a cut-off object: at least H tall
         # log-size differences split into a common scale and the shape left over (orthogonal under
         # the weights): the shape is the category's, the scale varies more than any one family shows
-        dl = np.array([math.log(L / pl), math.log(W / pw), math.log(Hc / ph)])
-        scale = float(_DIM_W @ dl) / _DIM_W.sum()
-        d2 = float(_DIM_W @ (dl - scale) ** 2) / SIZE_SIGMA**2 + float(_DIM_W.sum()) * scale**2 / SCALE_SIGMA**2
+        dl, dw, dh = math.log(L / pl), math.log(W / pw), math.log(Hc / ph)
+        scale = (dl + dw + H_WEIGHT * dh) / (2.0 + H_WEIGHT)
+        shape = (dl - scale) ** 2 + (dw - scale) ** 2 + H_WEIGHT * (dh - scale) ** 2
+        d2 = shape / SIZE_SIGMA**2 + (2.0 + H_WEIGHT) * scale**2 / SCALE_SIGMA**2
         d2 += ((fill - pfill) / 0.12) ** 2
         d2 += ((feat["hollow"] - phollow) / 0.45) ** 2
         d2 += ((feat["handle"] - phandle) / 0.5) ** 2

@@ -93,7 +93,6 @@ class Appearance:
         return np.clip(np.rint(x), 0, 255).astype(np.uint8)
 
 
-__all__ = ["Appearance", "AppearanceConfig"]
 
 
 def paint_objects(sim, colour: str) -> int:
@@ -112,3 +111,6 @@ def paint_objects(sim, colour: str) -> int:
             m.geom_rgba[g][:3] = COLOURS[colour]
             n += 1
     return n
+
+
+__all__ = ["Appearance", "AppearanceConfig", "paint_objects"]

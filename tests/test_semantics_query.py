@@ -471,3 +471,25 @@ def test_registering_the_stations_by_their_objects_undoes_their_localisation_err
             assert spread1 < 0.5 * spread0, (sub, spread0, spread1)
         sem = fuse_views(fixed, segs, station_spread_m=spread)
         assert len(labels(sem)) - len(set(labels(sem))) == len(labels(room["scene"])) - len(set(labels(room["scene"])))
+
+
+def test_of_two_exact_matches_the_far_likelier_is_taken_and_equals_stay_ambiguous():
+    """A green bottle seen only in its lower half is named a cup with P(cup) 0.59 beside the real green
+    cup (0.94): still refused (ratio 1.6 < 3). A pot fragment that barely won "cup" (0.29) does not
+    make the well-seen red cup (0.96) ambiguous. Two cups the scores cannot tell apart stay ambiguous."""
+    cup = _inst(0, "cup", "red", "table_0", 0.0)
+    cup.scores = {"category": {"cup": 0.96, "mug": 0.01}, "colour": {"red": 1.0}}
+    frag = _inst(1, "cup", "red", "table_0", 0.4)
+    frag.scores = {"category": {"cup": 0.29, "bowl": 0.27, "toy": 0.24}, "colour": {"red": 0.61, "black": 0.38}}
+    r = find_object("the red cup", [frag, cup])
+    assert r.instance.id == 0 and r.exact and r.score == pytest.approx(0.96)
+    bottle = _inst(2, "cup", "red", "table_1", 1.0)
+    bottle.scores = {"category": {"cup": 0.59, "toy": 0.40}, "colour": {"red": 1.0}}
+    with pytest.raises(AmbiguousQueryError) as e:
+        find_object("the red cup", [cup, bottle])
+    assert {c.id for c in e.value.candidates} == {0, 2}
+    no_scores = [_inst(3, "cup", "red", "table_0", 0.0), _inst(4, "cup", "red", "table_1", 1.0)]
+    for i in no_scores:
+        i.scores = {}
+    with pytest.raises(AmbiguousQueryError):
+        find_object("the red cup", no_scores)

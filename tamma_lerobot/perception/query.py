@@ -7,7 +7,9 @@ gray -> grey, violet -> purple ...). ``find_object(query, scene)`` matches it ag
 instances (``semantics.SceneSemantics`` or a list of ``ObjectInstance``) and returns a
 :class:`QueryResult` (instance, centre, subscene, score):
 
-- exact matches first: the instance's category, colour (and kind, subscene) equal the query's;
+- exact matches first: the instance's category, colour (and kind, subscene) equal the query's; of
+  several, one whose scores make it at least ``soft_ratio`` times likelier than the next is taken
+  (a fragment or a misclassified neighbour that barely won the name), others are ambiguous;
 - none exact: a soft match on the instance's scores (P(category) x P(colour)), taken only when one
   candidate is clearly best (a sponge named yellow whose top is green: its colour scores hold both);
 - nothing confirmed: the same search over the scene's *tentative* instances (seen in one scan view
@@ -552,6 +554,14 @@ def _match(q: ObjectQuery, insts: list, have: str, soft_min: float, soft_ratio: 
         i = exact[0]
         return QueryResult(i, np.asarray(i.centre, float), i.subscene, max(soft(i), 1e-3), True, q)
     if len(exact) > 1:
+        # several instances carry the name; one far likelier than the rest (its category and colour
+        # scores, the same ``soft_ratio`` as below) is the one meant: a fragment or a misclassified
+        # neighbour that barely won its name does not make a well-seen object ambiguous. Two that the
+        # scores cannot tell apart stay ambiguous.
+        ranked = sorted(((soft(i), k) for k, i in enumerate(exact)), reverse=True)
+        if ranked[0][0] > 0 and ranked[0][0] >= soft_ratio * ranked[1][0]:
+            i = exact[ranked[0][1]]
+            return QueryResult(i, np.asarray(i.centre, float), i.subscene, ranked[0][0], True, q)
         _raise_ambiguous(q, exact)
     scored = sorted(((soft(i), k) for k, i in enumerate(insts)), reverse=True)
     scored = [(s, k) for s, k in scored if s >= soft_min]

@@ -320,6 +320,34 @@ def _fit_circle(xy: np.ndarray, iters: int = 3) -> tuple[tuple[float, float], fl
     return (float(c[0]), float(c[1])), float(r)
 
 
+def _refine_circle(xy: np.ndarray, centre: tuple[float, float], radius: float, scale_m: float = 0.003,
+                   iters: int = 12) -> tuple[tuple[float, float], float]:
+    """The circle nearest to the 2-D points in distance (Gauss-Newton on ``|p - c| - r``, reweighted
+    with a soft-L1 loss of scale ``scale_m`` so a handle's points barely pull), from the algebraic fit
+    ``centre``, ``radius``. The algebraic fit shrinks the circle of a short noisy arc (a cup seen from
+    one side under D435 noise: 23 mm for a 32 mm wall); this one does not. Falls back to its start
+    where it would not converge to a positive radius."""
+    q = np.asarray(xy, np.float64)
+    x = np.array([centre[0], centre[1], radius], np.float64)
+    for _ in range(iters):
+        dx, dy = q[:, 0] - x[0], q[:, 1] - x[1]
+        d = np.hypot(dx, dy) + 1e-12
+        res = d - x[2]
+        w = 1.0 / np.sqrt(1.0 + (res / scale_m) ** 2)
+        J = np.stack([-dx / d, -dy / d, -np.ones_like(d)], 1)
+        JW = J * w[:, None]
+        try:
+            step = np.linalg.solve(JW.T @ J + 1e-12 * np.eye(3), -(JW.T @ res))
+        except np.linalg.LinAlgError:
+            break
+        x += step
+        if not (np.isfinite(x).all() and x[2] > 0):
+            return (float(centre[0]), float(centre[1])), float(radius)
+        if np.abs(step).max() < 1e-5:
+            break
+    return (float(x[0]), float(x[1])), float(x[2])
+
+
 def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | None]:
     """Scores over :data:`CATEGORIES` from :func:`shape_features` (prototype likelihoods: log-size
     distance, fill, hollowness, handle), and the best kind of the best category (``duck``/``car``)."""

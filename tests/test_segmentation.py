@@ -466,3 +466,43 @@ def test_an_object_takes_its_sides_hue_where_its_sides_show():
     assert colour_name(colour_scores(top, np.full(300, 1.0))) == "green"  # no sides: all pixels vote
     # too few side pixels (an edge's noisy normals): all pixels vote
     assert colour_name(colour_scores(np.concatenate([top, side[:10]]), np.r_[np.full(300, 1.0), np.full(10, 0.1)])) == "green"
+
+
+def _arc(r_bottom, r_top, h, span_deg, noise_m, n=600, seed=0, hollow_top=True):
+    """The near side of a round wall (radius r_bottom at the support to r_top at the rim), seen from
+    one side: ``span_deg`` of it, with radial noise (D435-like depth error along the view) and the rim."""
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(-math.radians(span_deg) / 2, math.radians(span_deg) / 2, n) - math.pi / 2
+    z = rng.uniform(0, h, n)
+    r = r_bottom + (r_top - r_bottom) * z / h + rng.normal(0, noise_m, n)
+    return np.c_[r * np.cos(a), r * np.sin(a), z] + [1.0, 2.0, 0.75]
+
+
+def test_a_noisy_arc_gives_its_circle_and_a_sloping_wall_its_rim():
+    """A cup seen from one side under D435 noise is an arc of ~140 deg with 3.5 mm of radial noise:
+    the algebraic circle fit shrinks it (23 mm for a 32 mm wall in dev room 300), the geometric one
+    does not, and the arc is scored as the round body it is, not as the thin box its rectangle is (a
+    toy robot). A bowl's sloping wall fits no single circle within the noise; a radius that changes
+    with height does, and the footprint is its rim."""
+    from tamma_lerobot.perception.segmentation.classical import _fit_circle, _refine_circle
+
+    cup = _arc(0.032, 0.032, 0.09, 140, 0.0035)
+    q = cup[:, :2]
+    (kx, ky), kr = _fit_circle(q)
+    (gx, gy), gr, k = _refine_circle(q, (kx, ky), kr)
+    assert kr < 0.029 and abs(gr - 0.032) < 0.003 and math.hypot(gx - 1.0, gy - 2.0) < 0.003, (kr, gr)
+    f = shape_features(cup, 0.75)
+    assert f["width"] < 0.6 * f["length"] and abs(f["diameter"] - 0.064) < 0.006
+    assert math.hypot(f["circle_x"] - 1.0, f["circle_y"] - 2.0) < 0.004
+    assert f["hollow_circle"] > 0.9  # the inside of the circle is empty: the arc is a wall
+    scores, _ = category_scores(f)
+    assert max(scores, key=scores.get) == "cup", scores
+    bowl = _arc(0.045, 0.075, 0.06, 150, 0.003, seed=1)
+    f = shape_features(bowl, 0.75)
+    assert abs(f["diameter"] - 0.15) < 0.012, f["diameter"]
+    s = category_scores(f)[0]
+    assert max(s, key=s.get) == "bowl", s
+    # a toy robot's box, seen whole: a box, whatever circle its corners fit
+    f = shape_features(_box(0.064, 0.03, 0.122), 0.75)
+    s, kind = category_scores(f)
+    assert max(s, key=s.get) == "toy" and kind == "robot", (s, kind)

@@ -206,7 +206,9 @@ SIZE_SIGMA = 0.22  # log tolerance of a prototype's proportions (length : width 
 # 0.35 (a pot seen without its handles is a large bowl)
 SCALE_SIGMA = 0.28
 H_WEIGHT = 1.5  # the height's weight against length and width (1 each): the most telling of the three
-ROUND = ("cup", "mug", "bottle", "plate", "bowl", "pot")  # round bodies: scored on a fitted circle when one fits
+ROUND = ("cup", "mug", "bottle", "plate", "bowl", "pot")
+import os as _os  # EXPERIMENT
+ROUND_SPREAD = float(_os.environ.get("ROUND_SPREAD", "0.15"))  # round bodies: scored on a fitted circle when one fits
 
 
 def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[str, float]:
@@ -215,8 +217,11 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     point when None), ``fill`` (convex footprint area / rectangle area), ``hollow`` (how much lower the
     middle of the footprint is than its rim, or empty: an open container), ``handle`` (a bump sticking
     out of an otherwise round body), ``diameter`` and centre ``circle_x``, ``circle_y`` of a circle
-    fitted to a round body (0 and the rectangle's centre when none fits), and the rectangle's centre
-    ``cx``, ``cy``."""
+    fitted to a round body (0 and the rectangle's centre when none fits; the fit is geometric and its
+    radius may change with height, so a noisy arc and a bowl's sloping wall are round; the diameter
+    is the widest section's), ``hollow_circle`` (the hollowness inside that circle: an arc seen
+    from one side is hollow there, while its rectangle's middle is its own wall), and the
+    rectangle's centre ``cx``, ``cy``."""
     p = np.asarray(points, np.float64)
     if len(p) < 5:
         return {
@@ -268,12 +273,29 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     handle, diameter, circle_xy = 0.0, 0.0, (float(cx), float(cy))
     circ = _fit_circle(q)
     if circ is not None:
-        (ox, oy), r_fit = circ
+        qz = hz[band] if band.sum() >= 10 else hz
+        (ox, oy), r_mid, k = _refine_circle(q, *circ, z=qz)
+        r_at = r_mid + k * (qz - qz.mean())  # the wall's radius at each point's height
+        r_fit = float(r_at.max())  # the widest section: the footprint's diameter
         dist = np.hypot(q[:, 0] - ox, q[:, 1] - oy)
-        on_circle = float((np.abs(dist - r_fit) < max(0.003, 0.04 * r_fit)).mean())
-        if on_circle >= 0.6 and 0.01 <= r_fit <= 0.2:
+        on_circle = float((np.abs(dist - r_at) < max(0.003, 0.04 * r_mid)).mean())
+        if on_circle >= 0.6 and 0.01 <= r_mid and r_fit <= 0.2:
             diameter, circle_xy = 2.0 * r_fit, (float(ox), float(oy))
-            handle = float(np.clip((dist > r_fit + 0.01).mean() / 0.04, 0.0, 1.0))
+            # a handle sticks out of the wall anywhere above the foot: a mug's at mid height, a
+            # pot's at its rim, above the band (the wall's radius there: the band's top one)
+            up = hz > 0.15 * height
+            zc = np.clip(hz[up], qz.min(), qz.max()) - qz.mean()
+            out = np.hypot(p[up, 0] - ox, p[up, 1] - oy) > r_mid + k * zc + 0.01
+            handle = float(np.clip(out.mean() / 0.04, 0.0, 1.0))
+    # hollowness inside the fitted circle: a round body seen from one side is an arc whose
+    # rectangle's middle is its own noisy wall, not the body's inside; the circle's middle is
+    hollow_circle = hollow
+    if diameter > 0 and height >= 0.012:
+        rin = 0.5 * (diameter / 2.0)
+        inside = np.hypot(cxy[:, 0] + cx - circle_xy[0], cxy[:, 1] + cy - circle_xy[1]) < rin
+        expected = max(1.0, math.pi * (rin / cell) ** 2)
+        low = float((top[inside] < 0.6 * height).sum())
+        hollow_circle = float(np.clip((low + max(0.0, expected - float(inside.sum()))) / expected, 0.0, 1.0))
     return {
         "length": float(length),
         "width": float(width),
@@ -281,6 +303,7 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
         "fill": fill,
         "hollow": hollow,
         "handle": handle,
+        "hollow_circle": hollow_circle,  # the hollowness inside the fitted circle (``hollow`` when none)
         "diameter": diameter,
         "circle_x": circle_xy[0],  # the fitted circle's centre (the rectangle's when no circle fits)
         "circle_y": circle_xy[1],
@@ -320,32 +343,39 @@ def _fit_circle(xy: np.ndarray, iters: int = 3) -> tuple[tuple[float, float], fl
     return (float(c[0]), float(c[1])), float(r)
 
 
-def _refine_circle(xy: np.ndarray, centre: tuple[float, float], radius: float, scale_m: float = 0.003,
-                   iters: int = 12) -> tuple[tuple[float, float], float]:
-    """The circle nearest to the 2-D points in distance (Gauss-Newton on ``|p - c| - r``, reweighted
-    with a soft-L1 loss of scale ``scale_m`` so a handle's points barely pull), from the algebraic fit
-    ``centre``, ``radius``. The algebraic fit shrinks the circle of a short noisy arc (a cup seen from
-    one side under D435 noise: 23 mm for a 32 mm wall); this one does not. Falls back to its start
-    where it would not converge to a positive radius."""
+def _refine_circle(xy: np.ndarray, centre: tuple[float, float], radius: float, z: np.ndarray | None = None,
+                   scale_m: float = 0.003, iters: int = 12) -> tuple[tuple[float, float], float, float]:
+    """The circle nearest to the 2-D points ``xy`` in distance, from the algebraic fit ``centre``,
+    ``radius``: Gauss-Newton on ``|p - c| - r``, reweighted with a soft-L1 loss of scale ``scale_m``
+    so a handle's points barely pull. With the points' heights ``z`` the radius may change linearly
+    with height, ``r + k (z - mean z)`` (a bowl's or a tapered cup's sloping wall, which no one circle
+    fits within the noise). Returns the centre, ``r`` (at the mean height) and ``k``.
+
+    The algebraic fit shrinks the circle of a short noisy arc (a cup seen from one side under D435
+    noise: 23 mm for a 32 mm wall); this one does not. Falls back to its start (k = 0) where it would
+    not converge to a positive radius."""
     q = np.asarray(xy, np.float64)
-    x = np.array([centre[0], centre[1], radius], np.float64)
+    dz = None if z is None else np.asarray(z, np.float64) - float(np.mean(z))
+    x = np.array([centre[0], centre[1], radius, 0.0], np.float64)
+    n = 3 if dz is None else 4
     for _ in range(iters):
         dx, dy = q[:, 0] - x[0], q[:, 1] - x[1]
         d = np.hypot(dx, dy) + 1e-12
-        res = d - x[2]
+        res = d - x[2] - (0.0 if dz is None else x[3] * dz)
         w = 1.0 / np.sqrt(1.0 + (res / scale_m) ** 2)
-        J = np.stack([-dx / d, -dy / d, -np.ones_like(d)], 1)
+        cols = [-dx / d, -dy / d, -np.ones_like(d)] + ([] if dz is None else [-dz])
+        J = np.stack(cols, 1)
         JW = J * w[:, None]
         try:
-            step = np.linalg.solve(JW.T @ J + 1e-12 * np.eye(3), -(JW.T @ res))
+            step = np.linalg.solve(JW.T @ J + 1e-12 * np.eye(n), -(JW.T @ res))
         except np.linalg.LinAlgError:
             break
-        x += step
+        x[:n] += step
         if not (np.isfinite(x).all() and x[2] > 0):
-            return (float(centre[0]), float(centre[1])), float(radius)
-        if np.abs(step).max() < 1e-5:
+            return (float(centre[0]), float(centre[1])), float(radius), 0.0
+        if np.abs(step[:3]).max() < 1e-5:
             break
-    return (float(x[0]), float(x[1])), float(x[2])
+    return (float(x[0]), float(x[1])), float(x[2]), float(x[3])
 
 
 def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | None]:
@@ -355,9 +385,10 @@ def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | Non
     dia = float(feat.get("diameter", 0.0))
     best_kind: dict[str, tuple[float, str | None]] = {}
     for cat, kind, (pl, pw, ph), pfill, phollow, phandle in PROTOTYPES:
-        L, W, fill = L0, W0, feat["fill"]
+        L, W, fill, hollow = L0, W0, feat["fill"], feat["hollow"]
         if cat in ROUND and dia > 0 and dia > W0:  # a partly seen round body: its fitted circle
-            L, W, fill = max(L0, dia) if cat == "mug" else dia, dia, pfill
+            L, W, fill = max(L0, dia) if phandle else dia, dia, pfill  # handles lengthen a mug or pot
+            hollow = feat.get("hollow_circle", hollow)
         Hc = max(H, ph) if feat.get("height_lower_bound") else H  # a cut-off object: at least H tall
         # log-size differences split into a common scale and the shape left over (orthogonal under
         # the weights): the shape is the category's, the scale varies more than any one family shows
@@ -366,7 +397,7 @@ def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | Non
         shape = (dl - scale) ** 2 + (dw - scale) ** 2 + H_WEIGHT * (dh - scale) ** 2
         d2 = shape / SIZE_SIGMA**2 + (2.0 + H_WEIGHT) * scale**2 / SCALE_SIGMA**2
         d2 += ((fill - pfill) / 0.12) ** 2
-        d2 += ((feat["hollow"] - phollow) / 0.45) ** 2
+        d2 += ((hollow - phollow) / 0.45) ** 2
         d2 += ((feat["handle"] - phandle) / 0.5) ** 2
         lik = math.exp(-0.5 * d2)
         if cat not in best_kind or lik > best_kind[cat][0]:

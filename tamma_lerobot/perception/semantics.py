@@ -385,8 +385,9 @@ def fuse_views(
     ``station_spread_m``: how far apart two scan views taken from different base poses may place
     one object (see :func:`station_spread_m`; 0: the poses agree). Two confirmed instances of the
     same category and colour on the same table that no view saw as separate masks, with centres
-    closer than that, are one object seen through two localisation errors, and are joined
-    (:func:`_join_localisation_copies`)."""
+    closer than that, are one object seen through two localisation errors, and are joined; so are
+    two of one name on one table with one's centre over the other's footprint, whatever the spread
+    (an object seen whole and as a piece; :func:`_join_copies`)."""
     if len(views) != len(segmentations):
         raise ValueError(f"{len(views)} views but {len(segmentations)} segmentations: pass one per view")
     if shape_category is None:
@@ -489,9 +490,8 @@ def fuse_views(
 
     built = [(inst, tr) for tr in tracks if len(tr.views()) >= min_views and (inst := build(tr)) is not None]
     built = _join_arcs(built, views, segmentations, shape_category, geometry_weight, aim_pts, assign)
-    if station_spread_m > 0:
-        built = _join_localisation_copies(built, station_spread_m, views, segmentations, shape_category,
-                                          geometry_weight, aim_pts, assign)
+    built = _join_copies(built, station_spread_m, views, segmentations, shape_category, geometry_weight,
+                         aim_pts, assign)
     # seen in too few views: kept apart as tentative, unless it is a second copy of a confirmed
     # instance that one view's depth noise shifted: most of its points on it, or its centre within
     # its footprint (no two objects stand inside each other; in a basket, bowl or on a plate only
@@ -706,12 +706,18 @@ def station_spread_m(sigma_m: float, sigma_deg: float, lever_m: float = 1.0, qua
     return math.sqrt(2.0) * s * math.sqrt(-2.0 * math.log(1.0 - quantile))
 
 
-def _join_localisation_copies(built, spread_m, views, segs, shape_category, geometry_weight, aim_pts,
-                              assign) -> list:
-    """Join confirmed instances that are one object placed twice by the scan's localisation errors:
-    the same category and colour on the same table, centres within ``spread_m``, and no view that has
-    a mask in both (one view seeing two masks sees two objects; a view seeing one object as two
-    fragments joins them before this). Nearest pairs first."""
+def _join_copies(built, spread_m, views, segs, shape_category, geometry_weight, aim_pts, assign) -> list:
+    """Join confirmed instances that are one object fused twice: the same category and colour on the
+    same table, and
+
+    - one's centre over the other's footprint: no two objects stand inside each other's footprint,
+      so this is an object seen whole and as a piece (a bowl's near wall cut off by some views'
+      depth noise, a plate's rim), whatever views saw them; or
+    - centres within ``spread_m`` and no view that has a mask in both: placed twice by the scan's
+      localisation errors (one view seeing two masks sees two objects; a view seeing one object as
+      two fragments joins them before this).
+
+    Nearest pairs first; the joined instance is rebuilt from both tracks."""
     while True:
         best = None
         for a in range(len(built)):
@@ -721,7 +727,9 @@ def _join_localisation_copies(built, spread_m, views, segs, shape_category, geom
                 if (ia.category, ia.colour, ia.subscene) != (ib.category, ib.colour, ib.subscene):
                     continue
                 d = math.dist(ia.centre[:2], ib.centre[:2])
-                if d <= spread_m and not (ta.views() & tb.views()) and (best is None or d < best[0]):
+                nested = _within_footprint(ib.centre, ia, 0.0) or _within_footprint(ia.centre, ib, 0.0)
+                placed_twice = d <= spread_m and not (ta.views() & tb.views())
+                if (nested or placed_twice) and (best is None or d < best[0]):
                     best = (d, a, b)
         if best is None:
             return built

@@ -159,9 +159,10 @@ def one_room(seed: int, a, cache: Path) -> dict:
 
 #: tag suffixes of runs of this work's earlier code on the same rooms, oldest first: "-before" (none of
 #: it), "-achromatic" (the orientation-aware white/grey/black), "-sides" (and the side hues),
-#: "-categories" (and the scale-tolerant categories), "-scan" (and the scan's station share); no
-#: suffix: all of it (and round bodies seen from one side, the likelier of two exact matches)
-STAGES = ("-before", "-achromatic", "-sides", "-categories", "-scan")
+#: "-categories" (and the scale-tolerant categories), "-scan" (and the scan's station share), "-arcs"
+#: (and round bodies seen from one side, the likelier of two exact matches); no suffix: all of it (and
+#: an object fused whole and as a piece joined)
+STAGES = ("-before", "-achromatic", "-sides", "-categories", "-scan", "-arcs")
 
 
 def _key(r: dict) -> tuple:
@@ -178,9 +179,10 @@ def table(rows: list[dict]) -> str:
              "dev rooms), so its query column is no measure (most objects share their name). Runs of one name are the "
              "same rooms at successive code: *-before* without this work's changes, *-achromatic* with the "
              "orientation-aware white, grey and black, *-sides* and the side hues, *-categories* and the "
-             "scale-tolerant categories, *-scan* and the scan's station share, no suffix all of them, round bodies "
-             "seen from one side (a geometric circle fit whose radius may change with height) and the query taking "
-             "the far likelier of two instances of one name.", "",
+             "scale-tolerant categories, *-scan* and the scan's station share, *-arcs* and round bodies seen from "
+             "one side (a geometric circle fit whose radius may change with height) with the query taking the far "
+             "likelier of two instances of one name, no suffix all of them and an object fused whole and as a piece "
+             "joined.", "",
              "| run | split | commit | rooms | objects | in no scan view | found | colour right (of found) | category right (of found) | "
              "named right (of all) | the query finds it (of all) | median perception s |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]

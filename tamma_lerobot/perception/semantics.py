@@ -706,18 +706,26 @@ def station_spread_m(sigma_m: float, sigma_deg: float, lever_m: float = 1.0, qua
     return math.sqrt(2.0) * s * math.sqrt(-2.0 * math.log(1.0 - quantile))
 
 
+#: a piece of an object is at most this fraction of the whole's footprint (the pieces joined on dev
+#: rooms 300, 324 and 328: a plate's rim 0.58, bowls' near walls 0.53 and 0.60 of the whole)
+PIECE_AREA = 0.8
+
+
 def _join_copies(built, spread_m, views, segs, shape_category, geometry_weight, aim_pts, assign) -> list:
     """Join confirmed instances that are one object fused twice: the same category and colour on the
     same table, and
 
-    - one's centre over the other's footprint: no two objects stand inside each other's footprint,
-      so this is an object seen whole and as a piece (a bowl's near wall cut off by some views'
-      depth noise, a plate's rim), whatever views saw them; or
+    - the smaller one's centre over the bigger one's footprint, and the smaller one a piece of it
+      (footprint at most :data:`PIECE_AREA` of the bigger one's): no two objects stand inside each
+      other's footprint, so this is an object seen whole and as a piece (a bowl's near wall cut off
+      by some views' depth noise, a plate's rim), whatever views saw them; two copies of one size
+      are left to the next rule; or
     - centres within ``spread_m`` and no view that has a mask in both: placed twice by the scan's
       localisation errors (one view seeing two masks sees two objects; a view seeing one object as
       two fragments joins them before this).
 
-    Nearest pairs first; the joined instance is rebuilt from both tracks."""
+    Copies placed twice first, then nearest pairs first; the joined instance is rebuilt from both
+    tracks."""
     while True:
         best = None
         for a in range(len(built)):
@@ -727,10 +735,14 @@ def _join_copies(built, spread_m, views, segs, shape_category, geometry_weight, 
                 if (ia.category, ia.colour, ia.subscene) != (ib.category, ib.colour, ib.subscene):
                     continue
                 d = math.dist(ia.centre[:2], ib.centre[:2])
-                nested = _within_footprint(ib.centre, ia, 0.0) or _within_footprint(ia.centre, ib, 0.0)
+                small, big = sorted((ia, ib), key=lambda i: float(i.extent[0] * i.extent[1]))
+                nested = (float(small.extent[0] * small.extent[1]) <= PIECE_AREA * float(big.extent[0] * big.extent[1])
+                          and _within_footprint(small.centre, big, 0.0))
                 placed_twice = d <= spread_m and not (ta.views() & tb.views())
-                if (nested or placed_twice) and (best is None or d < best[0]):
-                    best = (d, a, b)
+                # copies placed twice first: joining a piece first gives its whole the piece's
+                # views, which may then share one with the other copy
+                if (nested or placed_twice) and (best is None or (not placed_twice, d) < best[0]):
+                    best = ((not placed_twice, d), a, b)
         if best is None:
             return built
         _, a, b = best

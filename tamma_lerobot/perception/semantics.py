@@ -735,9 +735,9 @@ def _join_copies(built, spread_m, views, segs, shape_category, geometry_weight, 
                 if (ia.category, ia.colour, ia.subscene) != (ib.category, ib.colour, ib.subscene):
                     continue
                 d = math.dist(ia.centre[:2], ib.centre[:2])
-                small, big = sorted((ia, ib), key=lambda i: float(i.extent[0] * i.extent[1]))
-                nested = (float(small.extent[0] * small.extent[1]) <= PIECE_AREA * float(big.extent[0] * big.extent[1])
-                          and _within_footprint(small.centre, big, 0.0))
+                (a_small, small), (a_big, big) = sorted(((float(i.extent[0] * i.extent[1]), i) for i in (ia, ib)),
+                                                        key=lambda x: x[0])
+                nested = a_small <= PIECE_AREA * a_big and _within_footprint(small.centre, big, 0.0)
                 placed_twice = d <= spread_m and not (ta.views() & tb.views())
                 # copies placed twice first: joining a piece first gives its whole the piece's
                 # views, which may then share one with the other copy

@@ -206,9 +206,7 @@ SIZE_SIGMA = 0.22  # log tolerance of a prototype's proportions (length : width 
 # 0.35 (a pot seen without its handles is a large bowl)
 SCALE_SIGMA = 0.28
 H_WEIGHT = 1.5  # the height's weight against length and width (1 each): the most telling of the three
-ROUND = ("cup", "mug", "bottle", "plate", "bowl", "pot")
-import os as _os  # EXPERIMENT
-ROUND_SPREAD = float(_os.environ.get("ROUND_SPREAD", "0.15"))  # round bodies: scored on a fitted circle when one fits
+ROUND = ("cup", "mug", "bottle", "plate", "bowl", "pot")  # round bodies: scored on a fitted circle when one fits
 
 
 def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[str, float]:

@@ -662,6 +662,16 @@ def _build_instance(
     )
 
 
+def _join_pair(built, a, b, views, segs, shape_category, geometry_weight, aim_pts, assign) -> None:
+    """Merge ``built[b]``'s track into ``built[a]``'s, rebuild ``a``'s instance from it (keeping the old
+    one where the rebuild yields none) and drop ``b``."""
+    (ia, ta), (_, tb) = built[a], built[b]
+    _merge_into(ta, tb, assign)
+    inst = _build_instance(ta, views, segs, shape_category, geometry_weight, aim_pts)
+    built[a] = (inst if inst is not None else ia, ta)
+    built.pop(b)
+
+
 def _join_arcs(built, views, segs, shape_category, geometry_weight, aim_pts, assign) -> list:
     """Two round instances whose fitted circles share a centre are two sides of one body that no
     view saw whole (their points do not overlap, so the track merge kept them apart): join them.
@@ -670,21 +680,18 @@ def _join_arcs(built, views, segs, shape_category, geometry_weight, aim_pts, ass
     while joined:
         joined = False
         for a in range(len(built)):
-            ia, ta = built[a]
+            ia, _ = built[a]
             da = float(ia.scores["shape"].get("diameter", 0.0))
             if ia.category not in ROUND_CATEGORIES or not 0 < da <= ARC_MAX_DIAMETER:
                 continue
             for b in range(a + 1, len(built)):
-                ib, tb = built[b]
+                ib, _ = built[b]
                 db = float(ib.scores["shape"].get("diameter", 0.0))
                 if ib.category not in ROUND_CATEGORIES or not 0 < db <= ARC_MAX_DIAMETER:
                     continue
                 if math.dist(ia.centre[:2], ib.centre[:2]) > max(0.015, 0.3 * min(da, db)):
                     continue
-                _merge_into(ta, tb, assign)
-                inst = _build_instance(ta, views, segs, shape_category, geometry_weight, aim_pts)
-                built[a] = (inst if inst is not None else ia, ta)
-                built.pop(b)
+                _join_pair(built, a, b, views, segs, shape_category, geometry_weight, aim_pts, assign)
                 joined = True
                 break
             if joined:
@@ -745,12 +752,7 @@ def _join_copies(built, spread_m, views, segs, shape_category, geometry_weight, 
                     best = ((not placed_twice, d), a, b)
         if best is None:
             return built
-        _, a, b = best
-        (ia, ta), (_, tb) = built[a], built[b]
-        _merge_into(ta, tb, assign)
-        inst = _build_instance(ta, views, segs, shape_category, geometry_weight, aim_pts)
-        built[a] = (inst if inst is not None else ia, ta)
-        built.pop(b)
+        _join_pair(built, best[1], best[2], views, segs, shape_category, geometry_weight, aim_pts, assign)
 
 
 def build_semantics(views, segmenter=None, completer=None, base_sigma=None, **fuse_kwargs) -> SceneSemantics:

@@ -256,13 +256,17 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     u = np.abs(cxy[:, 0] * c + cxy[:, 1] * s) / max(1e-6, length / 2)
     v = np.abs(-cxy[:, 0] * s + cxy[:, 1] * c) / max(1e-6, width / 2)
     inner = (u < 0.5) & (v < 0.5)  # the middle quarter of the rectangle
-    n_inner_expected = max(1.0, (0.5 * length / cell) * (0.5 * width / cell))
-    if height < 0.012:
-        hollow = 0.0
-    else:
-        low = float((top[inner] < 0.6 * height).sum())
-        empty = max(0.0, n_inner_expected - float(inner.sum()))
-        hollow = float(np.clip((low + empty) / n_inner_expected, 0.0, 1.0))
+
+    def hollowness(middle: np.ndarray, n_expected: float) -> float:
+        """How much of a middle region's cells (``n_expected`` of them) are low or unseen."""
+        if height < 0.012:
+            return 0.0
+        n_expected = max(1.0, n_expected)
+        low = float((top[middle] < 0.6 * height).sum())
+        empty = max(0.0, n_expected - float(middle.sum()))
+        return float(np.clip((low + empty) / n_expected, 0.0, 1.0))
+
+    hollow = hollowness(inner, (0.5 * length / cell) * (0.5 * width / cell))
     # handle: points far outside a circle fitted (robustly) to the body, at mid height
     band = (hz > 0.15 * height) & (hz < 0.85 * height)
     q = p[band, :2] if band.sum() >= 10 else p[:, :2]
@@ -288,12 +292,10 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     # hollowness inside the fitted circle: a round body seen from one side is an arc whose
     # rectangle's middle is its own noisy wall, not the body's inside; the circle's middle is
     hollow_circle = hollow
-    if diameter > 0 and height >= 0.012:
-        rin = 0.5 * (diameter / 2.0)
-        inside = np.hypot(cxy[:, 0] + cx - circle_xy[0], cxy[:, 1] + cy - circle_xy[1]) < rin
-        expected = max(1.0, math.pi * (rin / cell) ** 2)
-        low = float((top[inside] < 0.6 * height).sum())
-        hollow_circle = float(np.clip((low + max(0.0, expected - float(inside.sum()))) / expected, 0.0, 1.0))
+    if diameter > 0:
+        r_in_m = 0.5 * (diameter / 2.0)
+        inside = np.hypot(cxy[:, 0] + cx - circle_xy[0], cxy[:, 1] + cy - circle_xy[1]) < r_in_m
+        hollow_circle = hollowness(inside, math.pi * (r_in_m / cell) ** 2)
     return {
         "length": float(length),
         "width": float(width),

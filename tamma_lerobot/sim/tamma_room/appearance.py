@@ -93,8 +93,6 @@ class Appearance:
         return np.clip(np.rint(x), 0, 255).astype(np.uint8)
 
 
-
-
 def paint_objects(sim, colour: str) -> int:
     """A colour chart: every object's own-coloured geoms (not a sponge's scourer, a duck's beak or a
     car's cabin) painted the palette colour ``colour``, in the simulator's model. Returns how many

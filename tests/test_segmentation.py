@@ -91,6 +91,14 @@ def _box(lx, ly, lz, n=4000, rng=None):
     return p + [0.3, -0.2, 0.75 + lz / 2]
 
 
+def _car(rng=None):
+    """A toy car's surfaces: a 10 x 5.2 cm chassis 2.4 cm deep on wheels, a 5 x 4.4 cm cabin on it."""
+    chassis = _box(0.10, 0.052, 0.024, rng=rng) + [0, 0, 0.005]
+    cabin = _box(0.05, 0.044, 0.024, n=2000, rng=rng) + [-0.008, 0, 0.029]
+    under = (np.abs(chassis[:, 0] - 0.292) < 0.025) & (np.abs(chassis[:, 1] + 0.2) < 0.022)
+    return np.concatenate([chassis[~(under & (chassis[:, 2] > chassis[:, 2].max() - 1e-6))], cabin])
+
+
 @pytest.mark.parametrize(
     "points,expect",
     [
@@ -103,7 +111,9 @@ def _box(lx, ly, lz, n=4000, rng=None):
         (lambda: _box(0.07, 0.07, 0.07), "cube"),
         (lambda: _box(0.032, 0.032, 0.032), "cube"),
         (lambda: _cylinder(0.029, 0.075, True), "cup"),
-        (lambda: _box(0.10, 0.066, 0.053), "toy"),  # a toy car's proportions stay a toy's
+        (lambda: _car(), "toy"),  # a toy car: a chassis and a cabin, whose top is not flat
+        # a test-split cuboid as flat as a sponge, a 7 cm block nearer a toy car's size: flat tops
+        (lambda: _box(0.07, 0.065, 0.055), "cube"),
     ],
 )
 def test_shape_categories_of_synthetic_primitives(points, expect):
@@ -506,3 +516,30 @@ def test_a_noisy_arc_gives_its_circle_and_a_sloping_wall_its_rim():
     f = shape_features(_box(0.064, 0.03, 0.122), 0.75)
     s, kind = category_scores(f)
     assert max(s, key=s.get) == "toy" and kind == "robot", (s, kind)
+
+
+def test_a_flat_block_is_a_cube_unless_its_top_is_a_scourer():
+    """A test-split cuboid as flat as a sponge (7 x 6.5 x 3.5 cm, pink: no train cube or sponge is pink)
+    is a cube when its top has its body's colour and a sponge when its top is a sponge's green scourer:
+    the proportions alone call it a sponge. Without colours, the shape decides as before."""
+    pts = _box(0.07, 0.065, 0.035, n=6000)
+    pink, green = (235, 120, 200), (40, 170, 60)
+    cols = np.tile(np.array(pink, np.uint8), (len(pts), 1))
+    shape_only = category_scores(shape_features(pts, 0.75))[0]
+    assert max(shape_only, key=shape_only.get) == "sponge"
+    f = shape_features(pts, 0.75, cols)
+    assert (f["top_colour"], f["body_colour"]) == ("pink", "pink")
+    scores, _ = category_scores(f)
+    assert max(scores, key=scores.get) == "cube", scores
+    scourer = pts[:, 2] > pts[:, 2].max() - 0.007
+    cols[scourer] = green
+    f = shape_features(pts, 0.75, cols)
+    assert (f["top_colour"], f["body_colour"]) == ("green", "pink")
+    scores, _ = category_scores(f)
+    assert max(scores, key=scores.get) == "sponge", scores
+    # a toy car's white cabin on a red chassis is its own top colour; a car-sized red box is no car
+    car = _car()
+    ccol = np.tile(np.array((215, 30, 25), np.uint8), (len(car), 1))
+    ccol[car[:, 2] > 0.75 + 0.029] = (240, 240, 240)
+    scores, kind = category_scores(shape_features(car, 0.75, ccol))
+    assert (max(scores, key=scores.get), kind) == ("toy", "car"), scores

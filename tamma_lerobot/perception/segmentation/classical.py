@@ -183,9 +183,53 @@ _PROTOTYPE_SHAPE = {  # category (or toy kind) -> (fill, hollow, handle)
     "bowl": (0.79, 1.0, 0.0), "basket": (1.00, 1.0, 0.0), "pot": (0.70, 1.0, 1.0), "cube": (1.00, 0.0, 0.0),
     "sponge": (1.00, 0.0, 0.0), "duck": (0.80, 0.0, 0.0), "car": (0.95, 0.0, 0.0), "robot": (0.85, 0.0, 0.0),
 }
+#: How much of a category's footprint its top covers (``shape_features``' ``top_fill``: the share of
+#: the top-down map's cells whose highest point is within the top fifth of the height): a block's or a
+#: sponge's flat top covers it all, a toy car's cabin, a duck's head or a robot's shoulders and head
+#: about 0.4 of it. The medians over every instance fused on the dev rooms 300-339 (train objects,
+#: D435 noise, 12 scan views per table; 26-115 per category), rounded; TOP_FILL_SIGMA is the spread
+#: that keeps each category's 10th-90th percentiles within about one sigma of its median (cube
+#: 0.72-0.97, car 0.29-0.46, bowl 0.45-0.64). Scale-free, so a 3 or 7 cm block of the test split is
+#: as flat as the train's 4-6 cm ones, where its size alone is nearer a toy car's.
+_PROTOTYPE_TOP_FILL = {
+    "cup": 0.86, "mug": 0.90, "bottle": 0.36, "plate": 0.45, "bowl": 0.54, "basket": 0.79, "pot": 0.73,
+    "cube": 0.93, "sponge": 0.96, "duck": 0.38, "car": 0.40, "robot": 0.46,
+}
+TOP_FILL_SIGMA = 0.15
+#: The colour of a category's top where it is not its body's: a sponge's scourer (green on every train
+#: sponge, whatever the sponge's colour), a toy car's cabin and a toy robot's head (white). Every other
+#: category's top is its body's colour (a block, a cup's rim, a bottle's cap). On the dev rooms 300-339
+#: this held for 573 of the 575 fused instances whose top and body both showed (a red car's cabin and a
+#: blue robot's head were read in their body's colour); TOP_MISMATCH, the likelihood of a top that
+#: breaks its category's rule, is set well above that rate (0.3 %) so one misread top cannot decide.
+_PROTOTYPE_TOP = {"sponge": "green", "car": "white", "robot": "white"}
+TOP_MISMATCH = 0.05
+TOP_LAYER_M = 0.005  # the top layer: points within this of the object's height (a sponge's scourer is 7 mm)
+MIN_LAYER_POINTS = 8  # the points a layer's colour needs
+#: colour names that shading moves into each other (a shaded orange side is brown, a shaded pink red,
+#: a shaded white grey): a top and a body named so are one colour
+_SHADE_PAIRS = ({"orange", "brown"}, {"red", "brown"}, {"pink", "red"})
 
 
-def _prototypes() -> tuple[tuple[str, str | None, tuple[float, float, float], float, float, float], ...]:
+def same_colour(a: str, b: str) -> bool:
+    """Whether colour names ``a`` and ``b`` can be one surface colour under the room's shading."""
+    return a == b or (a in ACHROMATIC and b in ACHROMATIC) or {a, b} in _SHADE_PAIRS
+
+
+def layer_colour(rgb: np.ndarray) -> str | None:
+    """The colour name of one layer's points' colours ``rgb`` (N, 3) uint8: its main hue where at least
+    half of them are coloured, else white, grey or black; None with fewer than
+    :data:`MIN_LAYER_POINTS` points."""
+    if len(rgb) < MIN_LAYER_POINTS:
+        return None
+    cls, v = pixel_colour_classes(rgb)
+    chrom = cls >= 0
+    if chrom.mean() >= 0.5:
+        return PALETTE[int(np.bincount(cls[chrom], minlength=len(PALETTE)).argmax())]
+    return achromatic_name(v[~chrom])
+
+
+def _prototypes() -> tuple[tuple[str, str | None, tuple[float, float, float], float, float, float, float], ...]:
     from tamma_lerobot.objects.family_templates import TOYS, fit_template
 
     out = []
@@ -193,7 +237,7 @@ def _prototypes() -> tuple[tuple[str, str | None, tuple[float, float, float], fl
         for kind in (TOYS if cat == "toy" else (None,)):
             sx, sy, sz = fit_template(cat, kind=kind).size
             out.append((cat, kind, (round(max(sx, sy), 4), round(min(sx, sy), 4), round(sz, 4)),
-                        *_PROTOTYPE_SHAPE[kind or cat]))
+                        *_PROTOTYPE_SHAPE[kind or cat], _PROTOTYPE_TOP_FILL[kind or cat]))
     return tuple(out)
 
 
@@ -209,7 +253,8 @@ H_WEIGHT = 1.5  # the height's weight against length and width (1 each): the mos
 ROUND = ("cup", "mug", "bottle", "plate", "bowl", "pot")  # round bodies: scored on a fitted circle when one fits
 
 
-def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[str, float]:
+def shape_features(points: np.ndarray, support_z: float | None = None,
+                   colours: np.ndarray | None = None) -> dict[str, float]:
     """Shape of an object from its map-frame points (M, 3) (z up): footprint ``length`` >= ``width``
     and ``yaw`` (minimum-area rectangle of the xy points), ``height`` above ``support_z`` (the lowest
     point when None), ``fill`` (convex footprint area / rectangle area), ``hollow`` (how much lower the
@@ -218,8 +263,11 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     fitted to a round body (0 and the rectangle's centre when none fits; the fit is geometric and its
     radius may change with height, so a noisy arc and a bowl's sloping wall are round; the diameter
     is the widest section's), ``hollow_circle`` (the hollowness inside that circle: an arc seen
-    from one side is hollow there, while its rectangle's middle is its own wall), and the
-    rectangle's centre ``cx``, ``cy``."""
+    from one side is hollow there, while its rectangle's middle is its own wall), ``top_fill`` (the
+    share of the footprint's cells whose top is within the top fifth of the height: a flat top
+    covers it all), and the rectangle's centre ``cx``, ``cy``. With the points' ``colours`` (M, 3)
+    uint8: ``top_colour`` and ``body_colour``, the colour names of the top layer
+    (:data:`TOP_LAYER_M`) and of the lower half of the sides (None where too few points show)."""
     p = np.asarray(points, np.float64)
     if len(p) < 5:
         return {
@@ -233,6 +281,9 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
             "cy": float(p[:, 1].mean()) if len(p) else 0.0,
             "yaw": 0.0,
             "n": float(len(p)),
+            "top_fill": 1.0,
+            "top_colour": None,
+            "body_colour": None,
         }
     z0 = float(np.percentile(p[:, 2], 0.5)) if support_z is None else float(support_z)
     hz = p[:, 2] - z0
@@ -256,6 +307,12 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
     u = np.abs(cxy[:, 0] * c + cxy[:, 1] * s) / max(1e-6, length / 2)
     v = np.abs(-cxy[:, 0] * s + cxy[:, 1] * c) / max(1e-6, width / 2)
     inner = (u < 0.5) & (v < 0.5)  # the middle quarter of the rectangle
+    top_fill = float((top >= 0.8 * height).mean()) if height > 0 else 1.0
+    top_colour = body_colour = None
+    if colours is not None:
+        rgb = np.asarray(colours, np.uint8).reshape(-1, 3)
+        top_colour = layer_colour(rgb[hz > height - TOP_LAYER_M])
+        body_colour = layer_colour(rgb[(hz > 0.1 * height) & (hz < 0.5 * height)])
 
     def hollowness(middle: np.ndarray, n_expected: float) -> float:
         """How much of a middle region's cells (``n_expected`` of them) are low or unseen."""
@@ -311,6 +368,9 @@ def shape_features(points: np.ndarray, support_z: float | None = None) -> dict[s
         "cy": float(cy),
         "yaw": float(yaw),
         "n": float(len(p)),
+        "top_fill": top_fill,
+        "top_colour": top_colour,
+        "body_colour": body_colour,
     }
 
 
@@ -384,7 +444,7 @@ def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | Non
     L0, W0, H = (max(1e-3, feat[k]) for k in ("length", "width", "height"))
     dia = float(feat.get("diameter", 0.0))
     best_kind: dict[str, tuple[float, str | None]] = {}
-    for cat, kind, (pl, pw, ph), pfill, phollow, phandle in PROTOTYPES:
+    for cat, kind, (pl, pw, ph), pfill, phollow, phandle, ptop in PROTOTYPES:
         L, W, fill, hollow = L0, W0, feat["fill"], feat["hollow"]
         if cat in ROUND and dia > 0 and dia > W0:  # a partly seen round body: its fitted circle
             L, W, fill = max(L0, dia) if phandle else dia, dia, pfill  # handles lengthen a mug or pot
@@ -399,7 +459,11 @@ def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | Non
         d2 += ((fill - pfill) / 0.12) ** 2
         d2 += ((hollow - phollow) / 0.45) ** 2
         d2 += ((feat["handle"] - phandle) / 0.5) ** 2
+        d2 += ((feat.get("top_fill", ptop) - ptop) / TOP_FILL_SIGMA) ** 2
         lik = math.exp(-0.5 * d2)
+        top, body = feat.get("top_colour"), feat.get("body_colour")
+        if top is not None and body is not None:  # a top of the category's colour (its own, or its body's)
+            lik *= 1.0 if same_colour(top, _PROTOTYPE_TOP.get(kind or cat, body)) else TOP_MISMATCH
         if cat not in best_kind or lik > best_kind[cat][0]:
             best_kind[cat] = (lik, kind)
     scores = normalise_scores({c: best_kind[c][0] + 1e-12 for c in best_kind}, CATEGORIES)
@@ -696,7 +760,7 @@ class ClassicalSegmenter(Segmenter):
             mask[pix] = True
             mask = mask.reshape(H, W)
             cs = colour_scores(rgb[pix], nz_img[pix])
-            feat = shape_features(cp, planes[pk].height)
+            feat = shape_features(cp, planes[pk].height, rgb[pix])
             cats, kind = category_scores(feat)
             rows, cols = np.divmod(pix, W)
             border = bool(rows.min() <= 1 or cols.min() <= 1 or rows.max() >= H - 2 or cols.max() >= W - 2)

@@ -89,7 +89,7 @@ class SimOracleSegmenter(Segmenter):
                     P, valid = lift_view(view)
                 sel = mask & valid
                 cs = colour_scores(rgb[mask.ravel()])
-                cats, kind = category_scores(shape_features(P[sel], bottom))
+                cats, kind = category_scores(shape_features(P[sel], bottom, rgb[sel.ravel()]))
                 masks.append(
                     InstanceMask(
                         mask,

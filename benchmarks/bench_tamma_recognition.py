@@ -160,9 +160,10 @@ def one_room(seed: int, a, cache: Path) -> dict:
 #: tag suffixes of runs of this work's earlier code on the same rooms, oldest first: "-before" (none of
 #: it), "-achromatic" (the orientation-aware white/grey/black), "-sides" (and the side hues),
 #: "-categories" (and the scale-tolerant categories), "-scan" (and the scan's station share), "-arcs"
-#: (and round bodies seen from one side, the likelier of two exact matches); no suffix: all of it (and
-#: an object fused whole and as a piece joined)
-STAGES = ("-before", "-achromatic", "-sides", "-categories", "-scan", "-arcs")
+#: (and round bodies seen from one side, the likelier of two exact matches), "-joins" (and an object
+#: fused whole and as a piece joined); no suffix: all of it (and blocks told by their flat tops and
+#: their tops' colour)
+STAGES = ("-before", "-achromatic", "-sides", "-categories", "-scan", "-arcs", "-joins")
 
 
 def _key(r: dict) -> tuple:
@@ -181,8 +182,9 @@ def table(rows: list[dict]) -> str:
              "orientation-aware white, grey and black, *-sides* and the side hues, *-categories* and the "
              "scale-tolerant categories, *-scan* and the scan's station share, *-arcs* and round bodies seen from "
              "one side (a geometric circle fit whose radius may change with height) with the query taking the far "
-             "likelier of two instances of one name, no suffix all of them and an object fused whole and as a piece "
-             "joined.", "",
+             "likelier of two instances of one name, *-joins* and an object fused whole and as a piece joined, no "
+             "suffix all of them and blocks told from toys by their flat tops and from sponges by their tops' "
+             "colour.", "",
              "| run | split | commit | rooms | objects | in no scan view | found | colour right (of found) | category right (of found) | "
              "named right (of all) | the query finds it (of all) | median perception s |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]

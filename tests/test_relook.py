@@ -178,10 +178,35 @@ def test_the_bottles_completed_hole_wins_over_a_neighbour_of_another_colour(room
     est, seen = locate_in_view(view, "bottle", "green", believed, o["size"], z, SPREAD)
     assert seen["completed"] and seen["colour_match"], seen
     assert np.hypot(*(est.T_map_obj[:2, 3] - o["T_map_obj"][:2, 3])) < 0.015
-    # without the completion the only thing with depth there is the car: the look would take it
-    est, seen = locate_in_view(view, "bottle", "green", believed, o["size"], z, SPREAD, complete_holes=False)
-    assert not seen["completed"] and not seen["colour_match"], seen
-    assert np.hypot(*(est.T_map_obj[:2, 3] - o["T_map_obj"][:2, 3])) > 0.05
+    # without the completion the only thing with depth there is the red car, which is no green bottle:
+    # the look finds nothing rather than move the belief onto the car
+    with pytest.raises(LookError, match="nothing of the green bottle's colour .* only red") as err:
+        locate_in_view(view, "bottle", "green", believed, o["size"], z, SPREAD, complete_holes=False)
+    assert "\n" not in str(err.value)
+
+
+def test_a_sponge_seen_from_above_is_its_scourer_and_a_neighbour_of_another_colour_is_not_it(room_sim):
+    """A look from above sees a sponge's green scourer: the sponge, whatever its body's colour. A
+    region of another object's colour is never taken for the object (the held-out stack room 10107:
+    a purple cube's look moved the belief 21 mm onto a green neighbour)."""
+    from tamma_lerobot.perception.segmentation.classical import top_colours
+
+    assert top_colours("sponge") == {"green"} and top_colours("toy") == {"white"} and top_colours("cube") == set()
+    sim = room_sim("three_tables", seed=3, width=160, height=120)
+    tables = {t["name"]: t for t in sim.ground_truth_tables()}
+    gt = {o["name"]: o for o in sim.ground_truth_objects()}
+    o = gt["sponge"]
+    base, z = _base_beside(o, tables), float(o["T_map_obj"][2, 3])
+    rng = np.random.default_rng(3)
+    top = look_at(np.asarray(o["centre"], float) + [0.0, 0.0, 0.40], np.asarray(o["centre"], float))
+    view = _view(sim, top, rng)
+    believed = _belief_off(o, rng, 0.02)
+    for colour in ("yellow", "pink"):  # its own colour, and one it does not have: the scourer is a sponge's
+        est, seen = locate_in_view(view, "sponge", colour, believed, o["size"], z, SPREAD)
+        assert seen["colour_seen"] == "green" and seen["colour_match"], seen
+        assert np.hypot(*(est.T_map_obj[:2, 3] - o["T_map_obj"][:2, 3])) < 0.015
+    with pytest.raises(LookError, match=r"pink cube.s colour .* only .*green"):  # a pink cube there: another object
+        locate_in_view(view, "cube", "pink", believed, o["size"], z, SPREAD)
 
 
 def test_a_hole_the_bottle_cannot_explain_or_an_empty_table_is_no_bottle(room_sim):

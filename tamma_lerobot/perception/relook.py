@@ -14,8 +14,12 @@ the arm's motions carry, so the pose it finds is the one the arm must reach.
 2. Candidate pixels lie within ``radius_m`` plus the object's half-size of the believed centre (in
    xy) and between ``CLEARANCE_M`` above the support and a little above the object's believed top.
 3. Their connected image regions are the candidates (an object the view sees whole is one region;
-   a neighbour is another). The region whose colour name matches ``colour`` and whose centroid lies
-   nearest the believed centre wins; without a colour match, the nearest.
+   a neighbour is another). The region whose colour name can be the object's and whose centroid lies
+   nearest the believed centre wins. A region can be the object when its colour is ``colour``, one
+   the room's shading turns it into (a shaded orange side is brown, white grey:
+   ``classical.same_colour``), or the colour the category shows on top (a sponge seen from above is
+   its green scourer: ``classical.top_colours``). A region of another colour is another object: with
+   only such regions the look finds nothing (a neighbour's pose would move the belief onto it).
 4. **Objects without depth** (a clear glass bottle: a D435 returns ~3 % of its pixels): when no region
    matches the colour, or the matching ones hold less than ``ALMOST_NO_DEPTH`` of the pixels the
    object should cover at that distance, the view's depth holes are looked at as the scan does: the
@@ -69,7 +73,7 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
     import cv2
 
     from tamma_lerobot.geometry.pointcloud import depth_to_points
-    from tamma_lerobot.perception.segmentation.classical import colour_name, colour_scores
+    from tamma_lerobot.perception.segmentation.classical import colour_name, colour_scores, same_colour, top_colours
 
     depth = np.nan_to_num(np.asarray(view.depth, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
     H, W = depth.shape
@@ -90,6 +94,7 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
     top = z_support + float(size[2]) * 1.3 + 0.03
     cand = near & (P[..., 2] > z_support + CLEARANCE_M) & (P[..., 2] < top)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(cand.astype(np.uint8), connectivity=8)
+    tops = top_colours(category)
     regions = []
     for k in range(1, n):
         if stats[k, cv2.CC_STAT_AREA] < MIN_REGION_PX:
@@ -98,7 +103,7 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
         pts = P[m]
         d = float(np.hypot(*(np.median(pts[:, :2], 0) - c[:2])))
         name = colour_name(colour_scores(rgb[m].reshape(-1, 3).astype(np.uint8)))
-        regions.append((name == colour if colour else True, d, m, name))
+        regions.append((not colour or same_colour(name, colour) or name in tops, d, m, name))
     matches = [r for r in regions if r[0]]
     hole, why_hole = None, ""
     if complete_holes and (not matches or max(int(r[2].sum()) for r in matches)
@@ -109,8 +114,12 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
     elif not regions:
         raise LookError(f"nothing stands within {radius_m + half:.2f} m of the believed {colour or ''} "
                         f"{category} in the wrist view{why_hole}")
+    elif not matches:
+        seen = ", ".join(sorted({r[3] for r in regions}))
+        raise LookError(f"nothing of the {colour} {category}'s colour within {radius_m + half:.2f} m of its "
+                        f"belief in the wrist view, only {seen} (other objects){why_hole}")
     else:
-        match, dist, mask, seen_colour = min(matches or regions, key=lambda r: r[1])
+        match, dist, mask, seen_colour = min(matches, key=lambda r: r[1])
         filled = 0
     plane = np.array([0.0, 0.0, 1.0, -z_support])
     # a completed hole's size is no measurement: its outline holds the D435's edge dropout and stereo

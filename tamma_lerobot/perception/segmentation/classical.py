@@ -19,11 +19,13 @@ Per view:
    class; achromatic ones are white, grey or black by their bright percentile, since shading darkens
    a white mug's far side to mid-grey) and a **category** guess from the shape of its points
    (:func:`shape_features`, :func:`category_scores`: footprint length and width, height, fill of the
-   bounding rectangle, hollowness, a handle). One view sees an object partly, so fusion
-   re-classifies on the points fused over all views (``shape_category = True``).
+   bounding rectangle, hollowness, a handle, how much of the footprint a flat top covers, and the
+   top layer's colour against the body's). One view sees an object partly, so fusion re-classifies
+   on the points fused over all views (``shape_category = True``).
 
 Approximations: objects that touch (gap < ~1.5 cm) come out as one cluster; the category prototypes
-are typical sizes of household objects (those of the simulated room's catalogue), not learned.
+are the train family's mean sizes (``objects.family_templates``) with shape features measured on
+dev rooms, not learned by a network.
 5. Objects without depth returns (glass, polished metal): blobs of missing depth standing on a
    support plane (:func:`depth_hole_objects`); their masks carry no depth until a depth completer
    fills them (``build_semantics(completer=...)``).
@@ -209,6 +211,13 @@ MIN_LAYER_POINTS = 8  # the points a layer's colour needs
 #: colour names that shading moves into each other (a shaded orange side is brown, a shaded pink red,
 #: a shaded white grey): a top and a body named so are one colour
 _SHADE_PAIRS = ({"orange", "brown"}, {"red", "brown"}, {"pink", "red"})
+
+
+def top_colours(category: str) -> set[str]:
+    """The colours other than its body's that an object of ``category`` shows on top (a sponge's
+    scourer; a toy's cabin or head): what a view from above may see of it."""
+    kinds = {k for c, k, *_ in PROTOTYPES if c == category and k}
+    return {_PROTOTYPE_TOP[k] for k in {category, *kinds} if k in _PROTOTYPE_TOP}
 
 
 def same_colour(a: str, b: str) -> bool:

@@ -543,3 +543,22 @@ def test_a_flat_block_is_a_cube_unless_its_top_is_a_scourer():
     ccol[car[:, 2] > 0.75 + 0.029] = (240, 240, 240)
     scores, kind = category_scores(shape_features(car, 0.75, ccol))
     assert (max(scores, key=scores.get), kind) == ("toy", "car"), scores
+
+
+def test_a_block_with_a_sparsely_seen_top_is_solid_and_a_cup_with_a_hidden_inside_hollow():
+    """A 6.5 cm block seen on two sides with only 25 points on its top (a test-split cube in few scan
+    views): the top's unseen cells are gaps between samples, not a hidden inside, so it is not hollow
+    (the unseen cells once counted as hollow: 0.9, and it was named a cup). A cup whose inside the
+    walls hide, seen as sparsely, stays hollow: nothing high stands in its middle."""
+    rng = np.random.default_rng(0)
+    e = 0.065
+    p = _box(e, e, e, n=3000, rng=rng)
+    top = p[:, 2] > p[:, 2].max() - 1e-6
+    sides = p[~top]
+    sides = sides[(sides[:, 0] <= sides[:, 0].min() + 1e-6) | (sides[:, 1] <= sides[:, 1].min() + 1e-6)]
+    block = np.concatenate([sides[rng.choice(len(sides), 200, replace=False)],
+                            p[top][rng.choice(top.sum(), 25, replace=False)]]) + rng.normal(0, 0.002, (225, 3))
+    f = shape_features(block, 0.75)
+    assert f["hollow"] < 0.1, f
+    cup = _cylinder(0.036, 0.09, True, n=400, rng=rng)
+    assert shape_features(cup, 0.75)["hollow_circle"] > 0.8

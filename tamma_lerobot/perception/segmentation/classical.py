@@ -258,6 +258,12 @@ SIZE_SIGMA = 0.22  # log tolerance of a prototype's proportions (length : width 
 # (train objects): categories right 135/145 at 0.22 (one tolerance for both), 136 at 0.28, 134 at
 # 0.35 (a pot seen without its handles is a large bowl)
 SCALE_SIGMA = 0.28
+#: A footprint's middle whose seen cells nearly all carry the object's top is solid, its unseen cells
+#: gaps between samples, not a hidden inside. On the dev rooms 300-339 (fused instances, geometry
+#: alone) a share of 0.7-0.9 gave the same count (557 of 603 right, 556 without the rule): cubes named
+#: cups or bowls 3 -> 1, a car named a bowl 1 -> 0, but cups named ducks 0 -> 2; the cubes'
+#: hollowness, 90th percentile, 0.46 -> 0.06
+SOLID_TOP_SHARE = 0.8
 H_WEIGHT = 1.5  # the height's weight against length and width (1 each): the most telling of the three
 ROUND = ("cup", "mug", "bottle", "plate", "bowl", "pot")  # round bodies: scored on a fitted circle when one fits
 
@@ -328,8 +334,14 @@ def shape_features(points: np.ndarray, support_z: float | None = None,
         if height < 0.012:
             return 0.0
         n_expected = max(1.0, n_expected)
+        seen = float(middle.sum())
         low = float((top[middle] < 0.6 * height).sum())
-        empty = max(0.0, n_expected - float(middle.sum()))
+        empty = max(0.0, n_expected - seen)
+        # unseen cells are a container's hidden inside, or the gaps between a solid top's sparse samples
+        # (a small block seen in few views): the seen ones say which. Where nearly all of them carry a
+        # top (SOLID_TOP_SHARE within the top fifth of the height), the unseen ones are gaps
+        if seen >= max(3.0, 0.1 * n_expected) and (top[middle] >= 0.8 * height).sum() >= SOLID_TOP_SHARE * seen:
+            empty = 0.0
         return float(np.clip((low + empty) / n_expected, 0.0, 1.0))
 
     hollow = hollowness(inner, (0.5 * length / cell) * (0.5 * width / cell))

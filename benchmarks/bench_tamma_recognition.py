@@ -161,9 +161,9 @@ def one_room(seed: int, a, cache: Path) -> dict:
 #: it), "-achromatic" (the orientation-aware white/grey/black), "-sides" (and the side hues),
 #: "-categories" (and the scale-tolerant categories), "-scan" (and the scan's station share), "-arcs"
 #: (and round bodies seen from one side, the likelier of two exact matches), "-joins" (and an object
-#: fused whole and as a piece joined); no suffix: all of it (and blocks told by their flat tops and
-#: their tops' colour)
-STAGES = ("-before", "-achromatic", "-sides", "-categories", "-scan", "-arcs", "-joins")
+#: fused whole and as a piece joined), "-tops" (and blocks told by their flat tops and their tops'
+#: colour); no suffix: all of it (and a sparsely seen solid top is no hollow)
+STAGES = ("-before", "-achromatic", "-sides", "-categories", "-scan", "-arcs", "-joins", "-tops")
 
 
 def _key(r: dict) -> tuple:
@@ -182,9 +182,9 @@ def table(rows: list[dict]) -> str:
              "orientation-aware white, grey and black, *-sides* and the side hues, *-categories* and the "
              "scale-tolerant categories, *-scan* and the scan's station share, *-arcs* and round bodies seen from "
              "one side (a geometric circle fit whose radius may change with height) with the query taking the far "
-             "likelier of two instances of one name, *-joins* and an object fused whole and as a piece joined, no "
-             "suffix all of them and blocks told from toys by their flat tops and from sponges by their tops' "
-             "colour.", "",
+             "likelier of two instances of one name, *-joins* and an object fused whole and as a piece joined, "
+             "*-tops* and blocks told from toys by their flat tops and from sponges by their tops' colour, no "
+             "suffix all of them and a sparsely seen solid top no hollow.", "",
              "| run | split | commit | rooms | objects | in no scan view | found | colour right (of found) | category right (of found) | "
              "named right (of all) | the query finds it (of all) | median perception s |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]

@@ -249,3 +249,22 @@ def test_ground_truth_and_perceived_worlds_follow_the_same_protocol():
     for cls in (RobotProxy, RobotManipulator, StateManipulator):
         missing = [m for m in MobileManipulator.__protocol_attrs__ if m != "control_period_s" and not hasattr(cls, m)]
         assert not missing, (cls.__name__, missing)
+
+
+def test_a_retry_after_an_empty_grasp_tries_another_grasp_family_first():
+    """Two rim pinches of a held-out test cup closed on nothing in a row (both rest on the same
+    perceived rim); after one, a grasp around the body comes first, and with no other family left the
+    untried grasps keep their rank."""
+    from types import SimpleNamespace
+
+    from tamma_lerobot.planning.grasps import cup_grasps
+    from tamma_lerobot.skills.runner import grasp_family, retry_order
+
+    names = [g.name for g in cup_grasps((0.07, 0.07, 0.09))]
+    rims, sides = [n for n in names if n.startswith("cup/rim")], [n for n in names if n.startswith("cup/side")]
+    assert rims and sides and grasp_family(rims[0]) == "cup/rim" and grasp_family(sides[0]).startswith("cup/side")
+    ranked = [SimpleNamespace(grasp=SimpleNamespace(name=n)) for n in rims[:3] + sides[:2]]
+    order = [r.grasp.name for r in retry_order(ranked, [rims[0]])]
+    assert order == sides[:2] + rims[1:3]
+    assert [r.grasp.name for r in retry_order(ranked[:3], [rims[0]])] == rims[1:3]
+    assert [r.grasp.name for r in retry_order(ranked, [])] == rims[:3] + sides[:2]

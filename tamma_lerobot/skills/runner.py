@@ -69,6 +69,22 @@ def _near_any(pose, others, within_m: float = 0.05) -> bool:
     return any(float(np.hypot(pose[0] - o[0], pose[1] - o[1])) < within_m for o in others)
 
 
+def grasp_family(grasp_name: str) -> str:
+    """A grasp's family, its name without the yaw and pitch: ``cup/rim/yaw=45`` -> ``cup/rim``."""
+    return grasp_name.split("/yaw=")[0]
+
+
+def retry_order(ranked, tried: list[str]) -> list:
+    """The grasp solutions of ``ranked`` not in ``tried`` (grasp names), those of a family no tried
+    grasp belongs to first, each group in ``ranked``'s order. A rim pinch that closed on nothing
+    says the perceived rim is off by more than the wall; the same pinch at another yaw rests on the
+    same rim, while a grasp around the body tolerates the error (held-out test cups: two rim pinches
+    in a row closed on nothing)."""
+    fams = {grasp_family(t) for t in tried}
+    left = [r for r in ranked if r.grasp.name not in tried]
+    return sorted(left, key=lambda r: grasp_family(r.grasp.name) in fams)
+
+
 @dataclass
 class RunStats:
     steps: int = 0
@@ -619,12 +635,11 @@ class TaskRunner:
 
     def _plan_grasp(self, name: str, ranked, tried: list[str]):
         """The first of ``ranked`` (grasp solutions) not in ``tried`` whose path to its pre-grasp and
-        straight approach plan: ``(solution, path to the pre-grasp, approach)``."""
+        straight approach plan: ``(solution, path to the pre-grasp, approach)``. After a grasp that
+        closed on nothing, grasps of another family come first (:func:`retry_order`)."""
         pl, q0 = self.planner, self.robot.arm_q()
         errors = []
-        for r in ranked:
-            if r.grasp.name in tried:
-                continue
+        for r in retry_order(ranked, tried):
             pl.finger_width_m = r.grasp.width_m
             try:
                 to_pre = self._plan_to(q0, q_goal=r.q_pregrasp, what=name, stage="grasp_plan")

@@ -742,9 +742,9 @@ def _join_copies(built, spread_m, views, segs, shape_category, geometry_weight, 
                 if (ia.category, ia.colour, ia.subscene) != (ib.category, ib.colour, ib.subscene):
                     continue
                 d = math.dist(ia.centre[:2], ib.centre[:2])
-                (a_small, small), (a_big, big) = sorted(((float(i.extent[0] * i.extent[1]), i) for i in (ia, ib)),
-                                                        key=lambda x: x[0])
-                nested = a_small <= PIECE_AREA * a_big and _within_footprint(small.centre, big, 0.0)
+                (area_small_m2, small), (area_big_m2, big) = sorted(
+                    ((float(i.extent[0] * i.extent[1]), i) for i in (ia, ib)), key=lambda x: x[0])
+                nested = area_small_m2 <= PIECE_AREA * area_big_m2 and _within_footprint(small.centre, big, 0.0)
                 placed_twice = d <= spread_m and not (ta.views() & tb.views())
                 # copies placed twice first: joining a piece first gives its whole the piece's
                 # views, which may then share one with the other copy

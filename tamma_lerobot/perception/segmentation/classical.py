@@ -322,7 +322,8 @@ def shape_features(points: np.ndarray, support_z: float | None = None,
     u = np.abs(cxy[:, 0] * c + cxy[:, 1] * s) / max(1e-6, length / 2)
     v = np.abs(-cxy[:, 0] * s + cxy[:, 1] * c) / max(1e-6, width / 2)
     inner = (u < 0.5) & (v < 0.5)  # the middle quarter of the rectangle
-    top_fill = float((top >= 0.8 * height).mean()) if height > 0 else 1.0
+    high = top >= 0.8 * height  # cells whose top is within the top fifth of the height
+    top_fill = float(high.mean()) if height > 0 else 1.0
     top_colour = body_colour = None
     if colours is not None:
         rgb = np.asarray(colours, np.uint8).reshape(-1, 3)
@@ -340,7 +341,7 @@ def shape_features(points: np.ndarray, support_z: float | None = None,
         # unseen cells are a container's hidden inside, or the gaps between a solid top's sparse samples
         # (a small block seen in few views): the seen ones say which. Where nearly all of them carry a
         # top (SOLID_TOP_SHARE within the top fifth of the height), the unseen ones are gaps
-        if seen >= max(3.0, 0.1 * n_expected) and (top[middle] >= 0.8 * height).sum() >= SOLID_TOP_SHARE * seen:
+        if seen >= max(3.0, 0.1 * n_expected) and high[middle].sum() >= SOLID_TOP_SHARE * seen:
             empty = 0.0
         return float(np.clip((low + empty) / n_expected, 0.0, 1.0))
 

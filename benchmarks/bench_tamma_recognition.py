@@ -129,7 +129,7 @@ def one_room(seed: int, a, cache: Path) -> dict:
     from tamma_lerobot.policies.tamma.perceive import Perception
 
     rig = f"bench_recognition_{seed}"
-    env = TammaRoomEnv(task="pick_place", layout=a.layout, width=160, height=120, scan_views=a.scan_views,
+    env = TammaRoomEnv(task=getattr(a, "task", "pick_place"), layout=a.layout, width=160, height=120, scan_views=a.scan_views,
                        room_views=0, noise=a.noise, rig=rig, scan_width=a.width, scan_height=a.height,
                        objects="families", object_split=a.split, appearance_noise=a.appearance_noise)
     try:

@@ -350,26 +350,12 @@ class TaskRunner:
                 self._log("look", f"{name} ({why}): skipped, {entry['why_not']}")
                 return False
         T_before = np.asarray(o["T_map_obj"], float).copy()
-        base = self.robot.base_pose()
-        upright = self.held is not None and self._has_liquid(self.held.name)
-        self._mirror(detailed=detailed)
-        errors = []
-        for T_map_cam in look_poses(o["centre"], base):
-            T_goal = cam_to_tcp_target(T_map_cam, base)
-            try:
-                traj = self._plan_to(self.robot.arm_q(), T_goal=T_goal, upright=upright, speed=0.25, what=name,
-                                     stage="look")
-            except SkillFailure as err:
-                errors.append(err.reason)
-                continue
-            held = (self.held.name,) if self.held is not None else ()
-            self._execute(traj, allowed=held)
-            self._step(2)  # a frame taken after the arm has stopped
-            res = look(name, view())
+        frame, why_not = self._view_of(o["centre"], name, "look", detailed)
+        if frame is not None:
+            res = look(name, frame)
             entry.update(res or {"found": False, "why_not": "the world cannot look"})
-            break
         else:
-            entry.update(found=False, why_not="no reachable viewpoint: " + (errors[0] if errors else "none"))
+            entry.update(found=False, why_not=why_not)
         moved = bool(entry.get("found")) and entry.get("moved_mm", 0.0) > 0.0
         self.look_log.append(entry)
         self._log("look", f"{name} ({why}): " + (f"moved {entry['moved_mm']:.0f} mm" if moved
@@ -380,6 +366,55 @@ class TaskRunner:
                 T_after = np.asarray(self.objects()[name]["T_map_obj"], float)
                 ov["T_map_obj"] = T_after @ np.linalg.solve(T_before, np.asarray(ov["T_map_obj"], float))
         return moved
+
+    def _view_of(self, centre, what: str, stage: str = "look", detailed=()):
+        """Aim the wrist camera at ``centre`` (map) from where the base stands (the first of
+        ``wrist_camera.look_poses`` the arm plans to) and take a frame once the arm has stopped.
+        Returns ``(frame, None)`` or ``(None, why not)``. A held container with liquid stays upright."""
+        base = self.robot.base_pose()
+        upright = self.held is not None and self._has_liquid(self.held.name)
+        self._mirror(detailed=detailed)
+        errors = []
+        for T_map_cam in look_poses(centre, base):
+            T_goal = cam_to_tcp_target(T_map_cam, base)
+            try:
+                traj = self._plan_to(self.robot.arm_q(), T_goal=T_goal, upright=upright, speed=0.25, what=what,
+                                     stage=stage)
+            except SkillFailure as err:
+                errors.append(err.reason)
+                continue
+            held = (self.held.name,) if self.held is not None else ()
+            self._execute(traj, allowed=held)
+            self._step(2)  # a frame taken after the arm has stopped
+            return self.robot.wrist_view(), None
+        return None, "no reachable viewpoint: " + (errors[0] if errors else "none")
+
+    def can_look_from(self, point, base_pose, n_poses: int = 6) -> bool:
+        """Whether the arm, with the base at ``base_pose``, reaches one of the first ``n_poses`` camera
+        poses of ``wrist_camera.look_poses`` aimed at ``point`` (IK in the mirrored scene; nothing moves)."""
+        self._mirror(base_pose)
+        for T_map_cam in look_poses(point, base_pose)[:n_poses]:
+            try:
+                self.planner.ik(cam_to_tcp_target(T_map_cam, base_pose), q_seed=READY_Q)
+            except (UnreachablePose, IKError):
+                continue
+            return True
+        return False
+
+    def search_view(self, point, what: str):
+        """Drive where the wrist camera can look at ``point`` (map; a part of a table the scan did not
+        show), take a frame from there and bring the arm home. Returns ``(frame, None)`` or
+        ``(None, why not)``; nothing here raises for an unreachable spot."""
+        if getattr(self.robot, "wrist_view", None) is None or not getattr(self.robot, "has_wrist_depth", True):
+            return None, "the wrist camera gives no depth"
+        try:
+            self._home(what)
+            self.navigate_to_reach(point, lambda p: self.can_look_from(point, p), what=what)
+            frame, why = self._view_of(point, what, "search")
+            self._home(what)
+        except SkillFailure as err:
+            return None, err.reason
+        return frame, why
 
     def _solve_again(self, point, solve, n: int, what: str, stage: str, message: str):
         """After a look moved the pose: the arm solutions from where the base stands, or, when none is

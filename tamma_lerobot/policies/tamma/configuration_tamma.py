@@ -67,6 +67,11 @@ class TammaConfig(PreTrainedConfig):
             an object or a pour, the wrist camera looks at that object from where the base stands and
             its position is updated from the view (``perception.relook``); the episode report lists
             every look (``looks``) and how far it moved the pose. Off for ``world="oracle"``.
+        search_looks: when the query finds nothing the instruction names, the wrist camera looks at
+            up to this many parts of the tables that the scan did not show (behind a tall object, or
+            where points fused into no instance: ``perception.search``) and the query is asked again
+            with what those views add; the report's ``search`` says where it looked and what it
+            found. 0: such a task ends at once.
         base_sigma_m, base_sigma_deg: the base's localisation accuracy (1 sigma per axis and in yaw;
             a Hermes-class lidar SLAM base: a few cm and 1-2 deg, see ``robots/mobile_panda``). They
             bound how far apart the scan's stations may place one object
@@ -100,6 +105,7 @@ class TammaConfig(PreTrainedConfig):
     imagine_window: bool = True
     templates: str = "catalogue"
     look: bool = True
+    search_looks: int = 4
     base_sigma_m: float = BASE_LOCALISATION_SIGMA_M
     base_sigma_deg: float = BASE_LOCALISATION_SIGMA_DEG
     concurrent: bool = True

@@ -21,6 +21,7 @@ poses -> imagined placement. Nothing here reads the simulator.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import logging
 import os
@@ -33,7 +34,7 @@ from tamma_lerobot.geometry.transforms import pose as _T
 from tamma_lerobot.vocabulary import CATEGORIES as TEMPLATE_CATEGORIES
 from tamma_lerobot.vocabulary import SMALL_CATEGORIES as SMALL
 
-from .errors import TaskAborted
+from .errors import NotInScan, TaskAborted
 from .world import WorldModel, template_spec
 
 logger = logging.getLogger(__name__)
@@ -187,6 +188,8 @@ class Perception:
         self.names: dict[int, str] = {}
         self.report: dict = {}
         self._refined: set[str] = set()
+        self._table_points: dict[str, np.ndarray] = {}  # each table's scan points (half resolution)
+        self.searched: list[dict] = []  # the search views taken so far and what they added
 
     # ---- scan -> memory -----------------------------------------------------------------------
     def load_scan(self, scan) -> None:
@@ -253,7 +256,8 @@ class Perception:
                                             T_base_cam=v.T_map_cam)
                     pts.append(np.asarray(p)[np.asarray(ok)])
             aim = self.semantics.subscenes.get(sub, {}).get("centre")
-            self.tables[sub] = estimate_table(np.concatenate(pts), sub, near_xy=None if aim is None else aim[:2])
+            self._table_points[sub] = np.concatenate(pts)
+            self.tables[sub] = estimate_table(self._table_points[sub], sub, near_xy=None if aim is None else aim[:2])
 
     def _segmenter(self):
         from tamma_lerobot.perception.segmentation.factory import get_segmenter
@@ -274,16 +278,31 @@ class Perception:
                 "centre": (T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3], "table": inst.subscene,
                 "surface": "top", "estimated": "coarse"}
 
-    def coarse_world(self, task_words: dict, base_map, viewpoint=None) -> tuple[WorldModel, dict]:
-        from tamma_lerobot.perception.query import QueryError, resolve_instruction
+    def _confirmed_objects(self) -> dict:
+        return {self.names[i.id]: self._object(i) for i in self.semantics.instances
+                if i.subscene in self.tables and i.category in TEMPLATE_CATEGORIES}
 
+    def scene_world(self, base_map) -> WorldModel:
+        """What the robot believes before any task: every confirmed instance on a table, the tables,
+        the base map and the scan's points (what a search drives and aims the arm in)."""
+        return WorldModel(objects=self._confirmed_objects(), tables=dict(self.tables), base_map=base_map,
+                          points=self._scan_points())
+
+    def coarse_world(self, task_words: dict, base_map, viewpoint=None) -> tuple[WorldModel, dict]:
+        """The world and the task the instruction names, from the scene's instances (the query).
+        Raises ``NotInScan`` when the query finds nothing it names (a search may), ``TaskAborted``
+        for every other reason the query gives."""
+        from tamma_lerobot.perception.query import QueryError, UnknownObjectError, VocabularyError, resolve_instruction
 
         try:
             r = resolve_instruction(task_words, self.semantics, viewpoint)
+        except VocabularyError as err:  # a word the policy does not know: no search finds it
+            raise TaskAborted(str(err)) from err
+        except UnknownObjectError as err:
+            raise NotInScan(str(err), err.query) from err
         except QueryError as err:
             raise TaskAborted(str(err)) from err
-        objs = {self.names[i.id]: self._object(i) for i in self.semantics.instances
-                if i.subscene in self.tables and i.category in TEMPLATE_CATEGORIES}
+        objs = self._confirmed_objects()
         # an object seen in one scan view only enters the world when the task needs it (named, or
         # on the table to tidy up): a stray one-view blob elsewhere stays out, as an unseen object would
         steps = r.get("steps", [r])
@@ -312,6 +331,49 @@ class Perception:
         used = {v for st in task.get("steps", [task]) for v in st.values()}
         self.report["coarse"] = {n: np.round(o["centre"], 3).tolist() for n, o in objs.items() if n in used}
         return world, task
+
+    def search_spots(self, tables=None) -> list:
+        """Where on ``tables`` (default: every table of the scan) the scan did not show the top or
+        showed something that fused into no instance (``perception.search.search_spots``), each
+        table's spots largest first."""
+        from tamma_lerobot.perception.search import search_spots
+
+        insts = [*self.semantics.instances, *getattr(self.semantics, "tentative", [])]
+        out = []
+        for name in tables or sorted(self.tables):
+            if name in self.tables and name in self._table_points:
+                out += search_spots(self._table_points[name], self.tables[name], insts)
+        return out
+
+    def add_search_views(self, frames, table: str) -> list:
+        """Segment and fuse the wrist ``frames`` taken over ``table`` on their own and add what they show
+        that the scene has not (``perception.search.new_instances``) to its tentative instances, named
+        like the others. Returns the added instances."""
+        from tamma_lerobot.perception.search import new_instances
+        from tamma_lerobot.perception.semantics import build_semantics
+        from tamma_lerobot.perception.views import RGBDView
+
+        views = [RGBDView(np.asarray(f.rgb, np.uint8), np.asarray(f.depth, np.float32), np.asarray(f.T_map_cam, float),
+                          f.intrinsics, table, {**getattr(f, "meta", {}), "search": True}).validate() for f in frames]
+        hole_completer = self._completer() if self.cfg.depth_completion in ("shape_prior", "diffusion") else None
+        found = build_semantics(views, self._segmenter(), completer=hole_completer, keep_segmentations=False,
+                                min_views=1)
+        seen = [*self.semantics.instances, *getattr(self.semantics, "tentative", [])]
+        first = 1 + max((i.id for i in seen), default=-1)
+        cands = [dataclasses.replace(i, subscene=table) for i in [*found.instances, *getattr(found, "tentative", [])]]
+        added = new_instances(cands, seen, first)
+        self.semantics.tentative = [*getattr(self.semantics, "tentative", []), *added]
+        for i in added:
+            self.names[i.id] = _obj_name(i)
+        # what the views saw counts as seen: the next search spots leave it out
+        from tamma_lerobot.geometry.pointcloud import depth_to_points
+
+        for v in views:
+            p, ok = depth_to_points(v.depth, v.intrinsics, depth_unit="m", T_base_cam=v.T_map_cam)
+            pts = np.asarray(p)[np.asarray(ok)]
+            self._table_points[table] = np.concatenate([self._table_points.get(table, np.zeros((0, 3))), pts])
+        self.searched.append({"table": table, "views": len(views), "added": [i.description for i in added]})
+        return added
 
     def _take_named_category(self, obj: dict, res) -> None:
         """The instruction named the object's category and the query took a confusable sibling (a

@@ -31,7 +31,7 @@ from tamma_lerobot import rig as rigs
 
 from tamma_lerobot.objects.shapes import describe
 
-from .errors import TaskAborted
+from .errors import NotInScan, TaskAborted
 from .world import WorldModel, perceived_runner
 
 
@@ -139,8 +139,14 @@ def _episode(cfg, instruction: str, robot, timer: Timer, report: dict):
         with timer.stage("memory"):
             perceive.load_scan(rigs.require(cfg.rig, "scan", "scan", "run with --env.type=tamma_room (it scans each "
                                             "episode's room) or set --policy.scan_root to a recorded scan"))
-        with timer.stage("query"):
-            world, task = perceive.coarse_world(task_words, base_map, viewpoint=robot.base_pose())
+        try:
+            with timer.stage("query"):
+                world, task = perceive.coarse_world(task_words, base_map, viewpoint=robot.base_pose())
+        except NotInScan as err:
+            if not cfg.search_looks:
+                raise
+            with timer.stage("search"):
+                world, task = _search(cfg, perceive, robot, task_words, base_map, err, report)
     report["task"] = task
     steps = task["steps"] if task["kind"] == "long" else [task]
     pour_source = next((st["object"] for st in steps if st["kind"] == "pour"), None)
@@ -176,6 +182,63 @@ def _episode(cfg, instruction: str, robot, timer: Timer, report: dict):
     if "liquid_ml" in results[0]:
         out["liquid_ml"] = results[0]["liquid_ml"]
     return out, runner
+
+
+def next_spot(spots, base_xy, tried=(), near_m: float = 0.10):
+    """The spot (``perception.search.SearchSpot``) to look at next, or None: on the table nearest the
+    robot that has one not within ``near_m`` of a spot ``tried`` (aims, map xy) already, its first
+    (spots come largest first). Driving between tables costs more than a look."""
+    left = [sp for sp in spots if all(float(np.hypot(*(sp.aim[:2] - np.asarray(t)[:2]))) > near_m for t in tried)]
+    if not left:
+        return None
+    at = np.asarray(base_xy, float)[:2]
+    table = min({sp.table for sp in left},
+                key=lambda t: min(float(np.hypot(*(sp.aim[:2] - at))) for sp in left if sp.table == t))
+    return next(sp for sp in left if sp.table == table)
+
+
+def _search(cfg, perceive, robot, task_words: dict, base_map, err: NotInScan, report: dict):
+    """The query found nothing it names: look with the wrist camera where the scan did not show the
+    tables (``perception.search``), at most ``cfg.search_looks`` times, and ask again after each look
+    (whose view then counts as seen). Returns the world and task once the query answers; raises
+    ``TaskAborted`` saying where it looked."""
+    q = err.query
+    if q is None or not (q.categories or q.colour) or getattr(q, "relation", None) is not None:
+        raise err
+    if q.subscene and q.subscene not in perceive.tables:
+        raise err  # a table the scan does not have: nothing to search
+    tables = [q.subscene] if q.subscene else None
+    entry = report["search"] = {"for": q.text, "looks": [], "found": False}
+    runner = None
+    last, tried = err, []
+    while len(entry["looks"]) < int(cfg.search_looks):
+        sp = next_spot(perceive.search_spots(tables), robot.base_pose(), tried)
+        if sp is None:
+            break
+        if runner is None:
+            runner = perceived_runner(robot, perceive.scene_world(base_map), look=False, verbose=cfg.verbose,
+                                      log_name="tamma-search")
+        tried.append(sp.aim)
+        what = f"search for the {last.query.text if last.query is not None else q.text}"
+        look = {**sp.to_dict(), "t_s": round(robot.time_s, 1)}
+        entry["looks"].append(look)
+        frame, why = runner.search_view(sp.aim, what)
+        if frame is None:
+            look["why_not"] = why
+            continue
+        look["added"] = [i.description for i in perceive.add_search_views([frame], sp.table)]
+        try:
+            world, task = perceive.coarse_world(task_words, base_map, viewpoint=robot.base_pose())
+        except NotInScan as e:
+            last = e
+            continue
+        entry["found"] = True
+        return world, task
+    n = len(entry["looks"])
+    if not n:
+        raise TaskAborted(f"{err}; the scan showed all of {q.subscene or 'every table'}: nothing is left to search")
+    raise TaskAborted(f"{last}; {n} look{'s' if n != 1 else ''} at what the scan did not show "
+                      f"({', '.join(sorted({x['table'] for x in entry['looks']}))}) found it neither")
 
 
 def _record(cfg, perceive, world, task, report, runner) -> None:

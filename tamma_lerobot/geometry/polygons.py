@@ -18,11 +18,17 @@ def rect_polygon(centre, size, yaw: float) -> np.ndarray:
     return P @ rot2(yaw).T + np.asarray(centre, float)[:2]
 
 
+def in_rect(points, centre, size, yaw: float, margin_m: float = 0.0) -> np.ndarray:
+    """Which of the points (N, 2+) (their x, y) lie in the rectangle of ``size`` (its first two
+    entries: length along ``yaw``, width across) centred at ``centre`` (its x, y), grown by
+    ``margin_m``: (N,) bool."""
+    d = (np.asarray(points, float).reshape(-1, np.shape(points)[-1])[:, :2] - np.asarray(centre, float)[:2]) @ rot2(yaw)
+    return (np.abs(d[:, 0]) <= size[0] / 2 + margin_m) & (np.abs(d[:, 1]) <= size[1] / 2 + margin_m)
+
+
 def within_rect(p, centre, size, yaw: float, margin_m: float = 0.0) -> bool:
-    """Whether the point ``p`` (its x, y) lies in the rectangle of ``size`` (its first two entries:
-    length along ``yaw``, width across) centred at ``centre`` (its x, y), grown by ``margin_m``."""
-    d = rot2(yaw).T @ (np.asarray(p, float)[:2] - np.asarray(centre, float)[:2])
-    return bool(abs(d[0]) <= size[0] / 2 + margin_m and abs(d[1]) <= size[1] / 2 + margin_m)
+    """Whether the point ``p`` (its x, y) lies in the rectangle (``in_rect``)."""
+    return bool(in_rect(np.asarray(p, float)[None, :2], centre, size, yaw, margin_m)[0])
 
 
 def place_polygon(P_local: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:

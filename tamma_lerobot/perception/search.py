@@ -30,6 +30,8 @@ import math
 
 import numpy as np
 
+from tamma_lerobot.geometry.polygons import in_rect, within_rect
+
 
 #: the table's rim this close to its edge is not searched (nothing stands on the edge)
 EDGE_M = 0.03
@@ -98,7 +100,7 @@ def search_spots(points: np.ndarray, table: dict, instances, cell_m: float = 0.0
         if getattr(inst, "subscene", None) not in (None, table["name"]):
             continue
         ext = np.asarray(inst.extent, float)
-        explained |= _in_rect(centres, inst.centre, ext, float(inst.yaw), cell_m)
+        explained |= in_rect(centres, inst.centre, ext, float(inst.yaw), cell_m)
     explained = explained.reshape(nx, ny)
     stray = seen & ~explained & (n_above >= MIN_STRAY_POINTS)
     cand = (~seen & ~explained) | stray
@@ -115,15 +117,6 @@ def search_spots(points: np.ndarray, table: dict, instances, cell_m: float = 0.0
                                     int((~seen[pi, pj]).sum()), int(stray[pi, pj].sum())))
     spots.sort(key=lambda sp: (-(sp.stray > 0), -sp.area_m2))
     return spots
-
-
-def _in_rect(xy: np.ndarray, centre, size, yaw: float, margin_m: float = 0.0) -> np.ndarray:
-    """Which of the points ``xy`` (N, 2) lie in the rectangle of ``size`` (length along ``yaw``, width
-    across) centred at ``centre``, grown by ``margin_m``."""
-    d = np.asarray(xy, float)[:, :2] - np.asarray(centre, float)[:2]
-    c, s = math.cos(yaw), math.sin(yaw)
-    u, v = d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
-    return (np.abs(u) <= size[0] / 2 + margin_m) & (np.abs(v) <= size[1] / 2 + margin_m)
 
 
 def _split(xy: np.ndarray, span_m: float) -> list[np.ndarray]:
@@ -152,7 +145,7 @@ def new_instances(found, existing, first_id: int, margin_m: float = SAME_OBJECT_
             if e.subscene is not None and inst.subscene is not None and e.subscene != inst.subscene:
                 continue
             ext = np.asarray(e.extent, float)
-            if _in_rect(c[None, :2], e.centre, ext, float(e.yaw), margin_m)[0]:
+            if within_rect(c, e.centre, ext, float(e.yaw), margin_m):
                 same = True
                 break
         if not same:

@@ -267,3 +267,30 @@ def test_a_held_object_in_front_of_the_wrist_camera_is_known_from_its_grasp(room
             assert (seg["label_names"][lab] == name) is hides, (g.name, seg["label_names"][lab], frac)
     finally:
         sim.teleport_object(name, T0)
+
+
+@pytest.mark.parametrize("seed", [0, 5, 6])
+def test_an_opaque_bottle_seen_as_neck_and_body_is_found_whole(seed):
+    """Dev rooms of the train family (three tables): a plastic bottle's neck and body are two image
+    regions where its shoulder's depth breaks, and the neck's centroid often lies nearer the belief.
+    The neck alone (60-70 px) put the look 30 mm off (half the looks at these bottles, and dev pour
+    rooms 400 and 401 slipped after it); the regions that keep the object's size are one object."""
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+    sim = TammaRoomSim("tables_3", seed=seed, width=160, height=120, objects="families", split="train")
+    try:
+        tables = {t["name"]: t for t in sim.ground_truth_tables()}
+        o = next(o for o in sim.ground_truth_objects() if o["category"] == "bottle" and o["table"] in tables
+                 and sim.object_specs[o["name"]].params.get("material") == "plastic")
+        base = _base_beside(o, tables)
+        rng = np.random.default_rng(seed)
+        errors = []
+        for T in look_poses(o["centre"], base)[:3]:
+            view = _view(sim, T, rng)
+            est, seen = locate_in_view(view, "bottle", o["colour"], _belief_off(o, rng, 0.02), o["size"],
+                                       float(o["T_map_obj"][2, 3]), SPREAD)
+            errors.append(float(np.hypot(*(est.T_map_obj[:2, 3] - o["T_map_obj"][:2, 3]))))
+            assert not seen["completed"] and seen["pixels"] > 500, seen
+    finally:
+        sim.close()
+    assert max(errors) < 0.005, errors

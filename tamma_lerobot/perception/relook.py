@@ -15,7 +15,10 @@ the arm's motions carry, so the pose it finds is the one the arm must reach.
    xy) and between ``CLEARANCE_M`` above the support and a little above the object's believed top.
 3. Their connected image regions are the candidates (an object the view sees whole is one region;
    a neighbour is another). The region whose colour name can be the object's and whose centroid lies
-   nearest the believed centre wins. A region can be the object when its colour is ``colour``, one
+   nearest the believed centre wins, joined by every other such region that keeps the union's
+   footprint within ``OWN_REGIONS_SLACK`` times the believed size: one object seen as several
+   regions (a bottle's neck and body, where the shoulder's depth breaks), where a neighbour of the
+   same colour would make it too long. A region can be the object when its colour is ``colour``, one
    the room's shading turns it into (a shaded orange side is brown, white grey:
    ``classical.same_colour``), or the colour the category shows on top (a sponge seen from above is
    its green scourer: ``classical.top_colours``). A region of another colour is another object: with
@@ -55,6 +58,9 @@ MIN_REGION_PX = 25  # smaller regions are speckle, not an object at 0.3-0.5 m
 #: a colour-matched region with less than this fraction of the object's expected image area is
 #: "almost no depth": the few returns a D435 keeps on glass, not the object seen
 ALMOST_NO_DEPTH = 0.2
+#: regions of the object's colour join the nearest one while their union's footprint stays within
+#: this times the believed size (+1 cm of depth noise): the believed size is the scan's estimate
+OWN_REGIONS_SLACK = 1.25
 
 
 class LookError(PoseError):
@@ -101,9 +107,10 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
             continue
         m = labels == k
         pts = P[m]
-        d = float(np.hypot(*(np.median(pts[:, :2], 0) - c[:2])))
+        mid = np.median(pts[:, :2], 0)
         name = colour_name(colour_scores(rgb[m].reshape(-1, 3).astype(np.uint8)))
-        regions.append((not colour or same_colour(name, colour) or name in tops, d, m, name))
+        regions.append((not colour or same_colour(name, colour) or name in tops, float(np.hypot(*(mid - c[:2]))), m,
+                        name, mid))
     matches = [r for r in regions if r[0]]
     hole, why_hole = None, ""
     if complete_holes and (not matches or max(int(r[2].sum()) for r in matches)
@@ -119,7 +126,18 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
         raise LookError(f"nothing of the {colour} {category}'s colour within {radius_m + half:.2f} m of its "
                         f"belief in the wrist view, only {seen} (other objects){why_hole}")
     else:
-        match, dist, mask, seen_colour = min(matches, key=lambda r: r[1])
+        # the nearest colour-matched region, and the others that keep the union within the object's
+        # size: one object seen as several regions (a bottle's neck and body, where its shoulder's
+        # depth breaks), while a neighbour of the same colour would make it too long
+        ranked = sorted(matches, key=lambda r: r[1])
+        mask = ranked[0][2].copy()
+        longest = OWN_REGIONS_SLACK * max(float(size[0]), float(size[1])) + 0.01
+        for r in ranked[1:]:
+            both = mask | r[2]
+            if max(cv2.minAreaRect(P[both][:, :2].astype(np.float32))[1]) <= longest:
+                mask = both
+        own = [r for r in ranked if (r[2] & mask).any()]
+        match, seen_colour = True, max(own, key=lambda r: int(r[2].sum()))[3]
         filled = 0
     plane = np.array([0.0, 0.0, 1.0, -z_support])
     # a completed hole's size is no measurement: its outline holds the D435's edge dropout and stereo

@@ -93,7 +93,7 @@ def test_a_search_view_adds_only_what_the_scene_lacks():
     assert np.allclose(added[0].centre, new.centre) and added[1].subscene == "table_1"
 
 
-def test_the_search_visits_the_nearest_table_first_and_never_twice_the_same_spot():
+def test_the_search_looks_at_stray_points_first_then_the_nearest_table_and_never_twice_at_one_spot():
     from tamma_lerobot.perception.search import SearchSpot
     from tamma_lerobot.policies.tamma.pipeline import next_spot
 
@@ -106,6 +106,10 @@ def test_the_search_visits_the_nearest_table_first_and_never_twice_the_same_spot
     tried = [np.array([1.0, 0.0]), np.array([1.2, 0.3])]
     assert next_spot(spots, (0.0, 0.0, 0.0), tried=tried).table == "far"
     assert next_spot(spots, (0.0, 0.0, 0.0), tried=tried + [np.array([5.05, 0.0])]) is None
+    # points that fused into no instance are something there: such a spot first, however far
+    stray = SearchSpot("far", np.array([5.0, 1.0, 0.7]), 0.001, 0, 2)
+    assert next_spot([*spots, stray], (0.0, 0.0, 0.0)) is stray
+    assert next_spot([*spots, stray], (0.0, 0.0, 0.0), tried=[stray.aim]).aim[0] == 1.0
 
 
 @pytest.mark.mujoco

@@ -46,27 +46,34 @@ def template_source() -> str:
 
 
 @functools.lru_cache(maxsize=4096)
-def _family(category: str, size_mm: tuple | None, kind: str | None) -> ObjectSpec:
-    return fit_template(category, None if size_mm is None else tuple(s / 1000.0 for s in size_mm), kind)
+def _family(category: str, size_mm: tuple | None, kind: str | None, measured: tuple = ()) -> ObjectSpec:
+    return fit_template(category, None if size_mm is None else tuple(s / 1000.0 for s in size_mm), kind,
+                        dict(measured))
 
 
-def family_template(category: str, size=None, kind: str | None = None) -> ObjectSpec:
-    """``fit_template`` with sizes taken to the nearest 0.1 mm (the templates are cached)."""
+def family_template(category: str, size=None, kind: str | None = None, measured: dict | None = None) -> ObjectSpec:
+    """``fit_template`` with sizes taken to the nearest 0.1 mm and measured shape parameters to 3
+    decimals (the templates are cached)."""
     size_mm = None if size is None else tuple(round(float(s) * 10000.0) / 10.0 for s in size)
-    return _family(str(category), size_mm, kind)
+    shape = tuple(sorted((str(k), round(float(v), 3)) for k, v in (measured or {}).items()))
+    return _family(str(category), size_mm, kind, shape)
 
 
 register_template_source("family", family_template)
 
 
-def category_template(category: str, size=None, kind: str | None = None) -> ObjectSpec:
+def category_template(category: str, size=None, kind: str | None = None, measured: dict | None = None) -> ObjectSpec:
     """The template of ``category`` for the bounding box ``size`` (m; None: the typical one) from the
     process's source (``use_templates``); ``kind`` names a toy's kind (duck, car, robot) when
-    perception told it."""
+    perception told it, ``measured`` the shape parameters depth measured
+    (``perception.profile.measured_shape``), which the family templates take and the catalogue,
+    whose shapes are fixed, does not."""
     name = _source["name"]
     fn = _sources.get(name)
     if fn is None:
         raise RuntimeError(f"policy.templates={name} is the simulated room's catalogue, and the simulator "
                            "is not loaded in this process: use --policy.templates=family (category "
                            "templates), or run in the simulator (--env.type=tamma_room)")
+    if measured and name == "family":
+        return fn(category, size, kind, measured)
     return fn(category, size, kind)

@@ -161,11 +161,22 @@ def _fit_size(category: str, v: dict, size) -> dict:
     return v
 
 
-def fit_template(category: str, size=None, kind: str | None = None) -> ObjectSpec:
+#: the shape parameters a template takes from a measurement besides its bounding box
+#: (``perception.profile.measured_shape``: a round container's wall profile), each with the range a
+#: measurement is held to: what a cup or a bowl can physically be, not any split's band
+#: (a cup's taper is not among them: its wall narrows 3-8 mm over its height, the depth noise's
+#: size, and on dev rooms 300-305 the fit read 0.02-0.05 for tapers of 0.09-0.11)
+MEASURED: dict[str, dict[str, tuple[float, float]]] = {
+    "bowl": {"base_fraction": (0.3, 0.9)},
+}
+
+
+def fit_template(category: str, size=None, kind: str | None = None, measured: dict | None = None) -> ObjectSpec:
     """The shape a robot plans with for an object known only by its ``category`` and its estimated
     bounding box ``size`` (m, object frame): the train split's typical instance with what the box
     measures (radius, height, edges, a bottle's body height below the train split's shoulder and
-    neck) taken from ``size``. A toy takes the ``kind`` named (duck, car, robot) or, without one,
+    neck) taken from ``size``, and the shape parameters ``measured`` from depth (:data:`MEASURED`:
+    a bowl's base fraction) set. A toy takes the ``kind`` named (duck, car, robot) or, without one,
     the kind whose scaled shape fits the box best. Without ``size``: the typical instance."""
     if category not in TRAIN_MEANS:
         raise KeyError(f"no template for category {category!r} (have {', '.join(TRAIN_MEANS)})")
@@ -186,5 +197,11 @@ def fit_template(category: str, size=None, kind: str | None = None) -> ObjectSpe
         if len(size) != 3 or min(float(s) for s in size) <= 0:
             raise ValueError(f"size must be three positive extents (m), got {tuple(size)}")
         v = _fit_size(category, v, size)
+    for name, value in (measured or {}).items():
+        if name not in MEASURED.get(category, {}):
+            raise ValueError(f"{category} templates take no measured {name!r} (they take "
+                             f"{', '.join(MEASURED.get(category, {})) or 'none'})")
+        lo, hi = MEASURED[category][name]
+        v[name] = float(np.clip(float(value), lo, hi))
     spec = build(category, f"{category}_template", "grey", v)
     return replace(spec, params={**spec.params, "template": "train-family mean, size from depth"})

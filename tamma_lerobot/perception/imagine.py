@@ -96,7 +96,7 @@ def interior_floor(spec) -> float:
 
 def _spec(entry: dict):
     try:
-        return category_template(entry["category"], entry.get("size"))
+        return category_template(entry["category"], entry.get("size"), measured=entry.get("measured"))
     except KeyError as err:
         raise ImaginationError(f"{entry.get('name')!r}: no template for category {entry.get('category')!r}") from err
 

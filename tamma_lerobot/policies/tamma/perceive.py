@@ -444,6 +444,7 @@ class Perception:
 
     def refine(self, world: WorldModel, task: dict, subscenes: list[str]) -> None:
         from tamma_lerobot.perception.pose import PoseError, estimate_pose
+        from tamma_lerobot.perception.profile import measured_shape
 
         for sub in subscenes:
             if sub in self._refined:  # a later step of a long task: already completed and refined
@@ -475,10 +476,15 @@ class Perception:
                                "rejected_centre": np.round(fine, 4).tolist(), "score": round(float(est.score), 3),
                                "n_points": int(est.n_points)}
                 continue
+            # a round container's wall profile (a cup's taper, a bowl's base and so its floor) from the
+            # same points; the template takes it
+            measured = measured_shape(o["category"], pts, T, est.size)
             world.objects[name].update(T_map_obj=T, size=tuple(float(s) for s in spec.size), centre=fine,
-                                       estimated="refined", est_size=tuple(float(s) for s in est.size))
+                                       estimated="refined", est_size=tuple(float(s) for s in est.size),
+                                       measured=measured or None)
             poses[name] = {"centre": np.round(world.objects[name]["centre"], 4).tolist(), "yaw": round(est.yaw, 3),
-                           "score": round(float(est.score), 3), "n_points": int(est.n_points)}
+                           "score": round(float(est.score), 3), "n_points": int(est.n_points),
+                           **({"measured": measured} if measured else {})}
 
     def instance_cloud(self, instance_id: int, subscene: str, max_points: int = 4000,
                        source: str | None = None) -> np.ndarray:

@@ -185,10 +185,13 @@ def _episode(cfg, instruction: str, robot, timer: Timer, report: dict):
 
 
 def next_spot(spots, base_xy, tried=(), near_m: float = 0.10):
-    """The spot (``perception.search.SearchSpot``) to look at next, or None: on the table nearest the
-    robot that has one not within ``near_m`` of a spot ``tried`` (aims, map xy) already, its first
-    (spots come largest first). Driving between tables costs more than a look."""
+    """The spot (``perception.search.SearchSpot``) to look at next, or None, among those not within
+    ``near_m`` of a spot ``tried`` (aims, map xy) already: spots holding stray points first (points on
+    a table that fused into no instance are something there; an unseen patch may hold nothing), and
+    within each kind, on the table nearest the robot, its first (spots come largest first). Driving
+    between tables costs more than a look."""
     left = [sp for sp in spots if all(float(np.hypot(*(sp.aim[:2] - np.asarray(t)[:2]))) > near_m for t in tried)]
+    left = [sp for sp in left if sp.stray > 0] or left
     if not left:
         return None
     at = np.asarray(base_xy, float)[:2]

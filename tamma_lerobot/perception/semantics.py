@@ -590,9 +590,6 @@ def _build_instance(
     sup = [m.support_height for m in masks if m.support_height is not None]
     support = float(np.median(sup)) if sup else None
     feat = shape_features(pts, support, cols)
-    # every view's mask reaches the image's top edge (a tall bottle near the camera): its top was
-    # never seen, the height is a least height
-    feat["height_lower_bound"] = all(bool(np.asarray(m.mask)[:2].any()) for m in masks)
     # an object seen only as depth holes: its points were drawn by the completer from the masks'
     # category template, so their shape would only repeat (or, cut off by the image, distort) it
     completed = sum(m.n_pixels for m in masks if m.meta.get("depth_hole")) >= 0.5 * sum(m.n_pixels for m in masks)

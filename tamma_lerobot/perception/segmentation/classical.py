@@ -462,10 +462,7 @@ def _refine_circle(xy: np.ndarray, centre: tuple[float, float], radius: float, z
 
 def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | None]:
     """Scores over :data:`CATEGORIES` from :func:`shape_features` (prototype likelihoods: log-size
-    distance, fill, hollowness, handle), and the best kind of the best category (``duck``/``car``).
-    ``height_lower_bound`` (the image's top edge cut the object in every view of it): the height is
-    a least height, and what only the top shows (hollowness, a flat top, the top's colour) counts
-    for no category."""
+    distance, fill, hollowness, handle), and the best kind of the best category (``duck``/``car``)."""
     L0, W0, H = (max(1e-3, feat[k]) for k in ("length", "width", "height"))
     dia = float(feat.get("diameter", 0.0))
     best_kind: dict[str, tuple[float, str | None]] = {}
@@ -474,10 +471,7 @@ def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | Non
         if cat in ROUND and dia > 0 and dia > W0:  # a partly seen round body: its fitted circle
             L, W, fill = max(L0, dia) if phandle else dia, dia, pfill  # handles lengthen a mug or pot
             hollow = feat.get("hollow_circle", hollow)
-        cut = bool(feat.get("height_lower_bound"))
-        Hc = max(H, ph) if cut else H  # a cut-off object: at least H tall
-        if cut:  # and its top is the image's edge: what the top shows (hollow, flat, its colour) is unseen
-            hollow = phollow
+        Hc = max(H, ph) if feat.get("height_lower_bound") else H  # a cut-off object: at least H tall
         # log-size differences split into a common scale and the shape left over (orthogonal under
         # the weights): the shape is the category's, the scale varies more than any one family shows
         dl, dw, dh = math.log(L / pl), math.log(W / pw), math.log(Hc / ph)
@@ -487,10 +481,10 @@ def category_scores(feat: dict[str, float]) -> tuple[dict[str, float], str | Non
         d2 += ((fill - pfill) / 0.12) ** 2
         d2 += ((hollow - phollow) / 0.45) ** 2
         d2 += ((feat["handle"] - phandle) / 0.5) ** 2
-        d2 += ((ptop if cut else feat.get("top_fill", ptop)) - ptop) ** 2 / TOP_FILL_SIGMA**2
+        d2 += ((feat.get("top_fill", ptop) - ptop) / TOP_FILL_SIGMA) ** 2
         lik = math.exp(-0.5 * d2)
         top, body = feat.get("top_colour"), feat.get("body_colour")
-        if top is not None and body is not None and not cut:  # a top of the category's colour (its own, or its body's)
+        if top is not None and body is not None:  # a top of the category's colour (its own, or its body's)
             lik *= 1.0 if same_colour(top, _PROTOTYPE_TOP.get(kind or cat, body)) else TOP_MISMATCH
         if cat not in best_kind or lik > best_kind[cat][0]:
             best_kind[cat] = (lik, kind)
@@ -789,9 +783,8 @@ class ClassicalSegmenter(Segmenter):
             mask = mask.reshape(H, W)
             cs = colour_scores(rgb[pix], nz_img[pix])
             feat = shape_features(cp, planes[pk].height, rgb[pix])
-            rows, cols = np.divmod(pix, W)
-            feat["height_lower_bound"] = bool(rows.min() <= 1)  # the image's top cuts it: at least this tall
             cats, kind = category_scores(feat)
+            rows, cols = np.divmod(pix, W)
             border = bool(rows.min() <= 1 or cols.min() <= 1 or rows.max() >= H - 2 or cols.max() >= W - 2)
             conf = float(np.clip(cnt / (4.0 * min_px), 0.2, 1.0) * (0.6 if border else 1.0))
             out.masks.append(

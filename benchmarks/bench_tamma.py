@@ -297,13 +297,15 @@ def main() -> None:
     ap.add_argument("--refine-iters", type=int, default=60)
     ap.add_argument("--clean", dest="noise", action="store_false",
                     help="no D435-like depth noise (default: noise on the scan and the wrist camera, as on the robot)")
-    ap.add_argument("--pose-error", action="store_true",
-                    help="SLAM base drift and hand-eye error in the poses the policy gets (--env.pose_error; "
-                         "off by default until the policy copes with it). Its episode lines go to "
-                         "benchmarks/results/bench_tamma_pose_error/ and docs/benchmarks.md is left alone")
-    ap.add_argument("--appearance-noise", action="store_true",
+    ap.add_argument("--pose-error", action=argparse.BooleanOptionalAction, default=None,
+                    help="SLAM base drift and hand-eye error in the poses the policy gets (--env.pose_error). "
+                         "Default: on with --objects families (the unseen-object benchmark: what a real robot "
+                         "faces), off for the catalogue table, whose published rows were measured on exact "
+                         "poses; --no-pose-error gives exact poses. Its episode lines go to their own results "
+                         "folder (bench_tamma_..._pose_error...) and docs/benchmarks.md is left alone")
+    ap.add_argument("--appearance-noise", action=argparse.BooleanOptionalAction, default=None,
                     help="lighting per room, white balance and RGB sensor noise (--env.appearance_noise); "
-                         "its own results folder")
+                         "default as --pose-error; its own results folder")
     ap.add_argument("--objects", default="catalogue", choices=("catalogue", "families"),
                     help="families: each room draws its objects from tamma_lerobot.sim.tamma_room.families "
                          "(--env.objects); its episode lines go to their own results folder")
@@ -331,6 +333,9 @@ def main() -> None:
     ap.add_argument("--table-only", action="store_true", help="tabulate the runs already in --out, run nothing")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench_tamma"))
     a = ap.parse_args()
+    for k in ("pose_error", "appearance_noise"):  # what a real robot faces, by default on unseen objects
+        if getattr(a, k) is None:
+            setattr(a, k, a.objects == "families")
     extra = (([a.layout] if a.layout else []) + (["scan_drive"] if a.scan_drive else []) + (["pose_error"] if a.pose_error else []) + (["appearance"] if a.appearance_noise else []) + ([f"families_{a.split}"] if a.objects == "families" else [])
              + ([f"templates_{a.templates}"] if a.templates != "catalogue" else []) + ([a.tag] if a.tag else []))
     if extra:  # a variant of the setting: its own results folder, never the published table's rows

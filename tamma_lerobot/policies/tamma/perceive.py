@@ -189,7 +189,6 @@ class Perception:
         self.report: dict = {}
         self._refined: set[str] = set()
         self._table_points: dict[str, np.ndarray] = {}  # each table's scan points (half resolution)
-        self.searched: list[dict] = []  # the search views taken so far and what they added
 
     # ---- scan -> memory -----------------------------------------------------------------------
     def load_scan(self, scan) -> None:
@@ -226,9 +225,7 @@ class Perception:
             self.report["semantics_cached"] = True
         else:
             seg = self._segmenter()
-            # only a shape-aware completer can give a glass object its depth back (a hole fill would
-            # put the table there)
-            hole_completer = self._completer() if self.cfg.depth_completion in ("shape_prior", "diffusion") else None
+            hole_completer = self._hole_completer()
             sigma = (float(self.cfg.base_sigma_m), float(self.cfg.base_sigma_deg))
             self.semantics = build_semantics(self.views, seg, completer=hole_completer, keep_segmentations=False,
                                              base_sigma=sigma if spread > 0 else None, station_spread_m=spread)
@@ -349,14 +346,14 @@ class Perception:
         """Segment and fuse the wrist ``frames`` taken over ``table`` on their own and add what they show
         that the scene has not (``perception.search.new_instances``) to its tentative instances, named
         like the others. Returns the added instances."""
+        from tamma_lerobot.geometry.pointcloud import depth_to_points
         from tamma_lerobot.perception.search import new_instances
         from tamma_lerobot.perception.semantics import build_semantics
         from tamma_lerobot.perception.views import RGBDView
 
         views = [RGBDView(np.asarray(f.rgb, np.uint8), np.asarray(f.depth, np.float32), np.asarray(f.T_map_cam, float),
                           f.intrinsics, table, {**getattr(f, "meta", {}), "search": True}).validate() for f in frames]
-        hole_completer = self._completer() if self.cfg.depth_completion in ("shape_prior", "diffusion") else None
-        found = build_semantics(views, self._segmenter(), completer=hole_completer, keep_segmentations=False,
+        found = build_semantics(views, self._segmenter(), completer=self._hole_completer(), keep_segmentations=False,
                                 min_views=1)
         seen = [*self.semantics.instances, *getattr(self.semantics, "tentative", [])]
         first = 1 + max((i.id for i in seen), default=-1)
@@ -365,14 +362,10 @@ class Perception:
         self.semantics.tentative = [*getattr(self.semantics, "tentative", []), *added]
         for i in added:
             self.names[i.id] = _obj_name(i)
-        # what the views saw counts as seen: the next search spots leave it out
-        from tamma_lerobot.geometry.pointcloud import depth_to_points
-
-        for v in views:
+        for v in views:  # what the views saw counts as seen: the next search spots leave it out
             p, ok = depth_to_points(v.depth, v.intrinsics, depth_unit="m", T_base_cam=v.T_map_cam)
             pts = np.asarray(p)[np.asarray(ok)]
             self._table_points[table] = np.concatenate([self._table_points.get(table, np.zeros((0, 3))), pts])
-        self.searched.append({"table": table, "views": len(views), "added": [i.description for i in added]})
         return added
 
     def _take_named_category(self, obj: dict, res) -> None:
@@ -407,6 +400,11 @@ class Perception:
         if task["kind"] == "tidy_up":
             names += [n for n, o in world.objects.items() if o["table"] == task["table"] and o["category"] in SMALL]
         return list(dict.fromkeys(names))
+
+    def _hole_completer(self):
+        """The completer for objects seen as depth holes, or None: only a shape-aware one can give a
+        glass object its depth back (a hole fill would put the table there)."""
+        return self._completer() if self.cfg.depth_completion in ("shape_prior", "diffusion") else None
 
     def _completer(self):
         """The configured depth completer (None for ``depth_completion="none"``)."""
@@ -476,8 +474,7 @@ class Perception:
                                "rejected_centre": np.round(fine, 4).tolist(), "score": round(float(est.score), 3),
                                "n_points": int(est.n_points)}
                 continue
-            # a round container's wall profile (a cup's taper, a bowl's base and so its floor) from the
-            # same points; the template takes it
+            # a bowl's wall profile (its base, and so its floor) from the same points; the template takes it
             measured = measured_shape(o["category"], pts, T, est.size)
             world.objects[name].update(T_map_obj=T, size=tuple(float(s) for s in spec.size), centre=fine,
                                        estimated="refined", est_size=tuple(float(s) for s in est.size),

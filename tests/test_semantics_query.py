@@ -493,3 +493,36 @@ def test_of_two_exact_matches_the_far_likelier_is_taken_and_equals_stay_ambiguou
         i.scores = {}
     with pytest.raises(AmbiguousQueryError):
         find_object("the red cup", no_scores)
+
+
+def test_a_mug_named_a_cup_beside_a_cup_is_told_by_its_score_for_mug():
+    """Two purple "cups" on one table, one a mug whose handle no scan view showed: its category
+    score for mug (0.12) is what a mug named a cup scores (dev rooms 300-339: 0.044-0.47), the cup's
+    (0.01) what a cup scores (<= 0.04). "purple cup" takes the cup, "purple mug" the mug. Two real
+    cups stay ambiguous for "purple cup", and "purple mug" finds neither."""
+    from tamma_lerobot.perception.query import SIBLING_EVIDENCE
+
+    cup = _inst(0, "cup", "purple", "table_0", 0.0)
+    cup.scores = {"category": {"cup": 0.97, "mug": 0.01, "toy": 0.02}, "colour": {"purple": 1.0}}
+    mug = _inst(1, "cup", "purple", "table_0", 0.3)
+    mug.scores = {"category": {"cup": 0.86, "mug": 0.12, "toy": 0.02}, "colour": {"purple": 1.0}}
+    assert 0.01 < SIBLING_EVIDENCE <= 0.12
+    assert find_object("the purple cup", [mug, cup]).instance.id == 0
+    assert find_object("the purple mug", [cup, mug]).instance.id == 1
+    other = _inst(2, "cup", "purple", "table_0", 0.6)
+    other.scores = {"category": {"cup": 0.98, "mug": 0.02}, "colour": {"purple": 1.0}}
+    with pytest.raises(AmbiguousQueryError):
+        find_object("the purple cup", [cup, other])
+    with pytest.raises(UnknownObjectError):
+        find_object("the purple mug", [cup, other])
+    # a weaker sign of a mug (0.06, below the soft match's 0.08) still tells it from the cup
+    faint = _inst(4, "cup", "purple", "table_0", 1.2)
+    faint.scores = {"category": {"cup": 0.93, "mug": 0.06}, "colour": {"purple": 1.0}}
+    assert find_object("the purple mug", [cup, faint]).instance.id == 4
+    # two that both may be mugs: neither is told apart
+    mug2 = _inst(3, "cup", "purple", "table_0", 0.9)
+    mug2.scores = {"category": {"cup": 0.8, "mug": 0.2}, "colour": {"purple": 1.0}}
+    with pytest.raises(AmbiguousQueryError):
+        find_object("the purple mug", [cup, mug, mug2])
+    with pytest.raises(AmbiguousQueryError):
+        find_object("the purple cup", [mug, mug2])

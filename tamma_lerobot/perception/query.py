@@ -399,6 +399,10 @@ def _label(inst) -> str:
 #: Category pairs a shape classifier confuses; a query for one falls back to the other when the colour
 #: leaves a single candidate (``find_object``).
 CONFUSABLE: tuple[tuple[str, ...], ...] = (("cup", "mug"), ("basket", "pot"))
+#: an instance named one of a confusable pair whose category score for the other is at least this
+#: may well be the other: on dev rooms 300-339 no cup named a cup scored "mug" above 0.04, while 15
+#: of the 19 mugs named cups (their handle unseen) scored 0.044-0.47
+SIBLING_EVIDENCE = 0.05
 
 
 def find_object(
@@ -533,6 +537,19 @@ def _head_matches(q: ObjectQuery, i) -> bool:
     return not (q.subscene and i.subscene != q.subscene)
 
 
+def _category_score(q: ObjectQuery, i, categories=None) -> float:
+    """``i``'s category score summed over ``categories`` (default: those ``q`` names)."""
+    cat = (getattr(i, "scores", {}) or {}).get("category", {})
+    return float(sum(cat.get(c, 0.0) for c in (q.categories if categories is None else categories)))
+
+
+def _sibling_score(q: ObjectQuery, i) -> float:
+    """``i``'s category score for the confusable sibling of what ``q`` names (a mug's for "cup"), 0
+    when ``q`` names no confusable category."""
+    group = next((g for g in CONFUSABLE if q.categories and set(q.categories) <= set(g)), None)
+    return 0.0 if group is None else _category_score(q, i, [c for c in group if c not in q.categories])
+
+
 def _match(q: ObjectQuery, insts: list, have: str, soft_min: float, soft_ratio: float) -> QueryResult:
     """The one of ``insts`` that ``q`` names: exact, then soft, then a confusable category."""
 
@@ -562,6 +579,12 @@ def _match(q: ObjectQuery, insts: list, have: str, soft_min: float, soft_ratio: 
         if ranked[0][0] > 0 and ranked[0][0] >= soft_ratio * ranked[1][0]:
             i = exact[ranked[0][1]]
             return QueryResult(i, np.asarray(i.centre, float), i.subscene, ranked[0][0], True, q)
+        # a "cup" beside a mug named a cup: the one that does not look like its sibling is the cup
+        looks_other = [i for i in exact if _sibling_score(q, i) >= SIBLING_EVIDENCE]
+        rest = [i for i in exact if i not in looks_other]
+        if looks_other and len(rest) == 1:
+            i = rest[0]
+            return QueryResult(i, np.asarray(i.centre, float), i.subscene, max(soft(i), 1e-3), True, q)
         _raise_ambiguous(q, exact)
     scored = sorted(((soft(i), k) for k, i in enumerate(insts)), reverse=True)
     scored = [(s, k) for s, k in scored if s >= soft_min]
@@ -576,8 +599,10 @@ def _match(q: ObjectQuery, insts: list, have: str, soft_min: float, soft_ratio: 
     if group is not None and q.colour:
         near = [i for i in insts if i.category in group and i.colour == q.colour
                 and not (q.subscene and i.subscene != q.subscene)]
-        if len(near) == 1:
-            i = near[0]
+        # several: the one whose scores say it may be what was asked (a mug among cups)
+        likely = near if len(near) == 1 else [i for i in near if _category_score(q, i) >= SIBLING_EVIDENCE]
+        if len(likely) == 1:
+            i = likely[0]
             return QueryResult(i, np.asarray(i.centre, float), i.subscene, max(soft(i), 1e-3), False, q)
     if q.subscene:
         elsewhere = [i for i in insts if exact_ok(i, use_sub=False)]

@@ -162,8 +162,9 @@ def one_room(seed: int, a, cache: Path) -> dict:
 #: "-categories" (and the scale-tolerant categories), "-scan" (and the scan's station share), "-arcs"
 #: (and round bodies seen from one side, the likelier of two exact matches), "-joins" (and an object
 #: fused whole and as a piece joined), "-tops" (and blocks told by their flat tops and their tops'
-#: colour); no suffix: all of it (and a sparsely seen solid top is no hollow)
-STAGES = ("-before", "-achromatic", "-sides", "-categories", "-scan", "-arcs", "-joins", "-tops")
+#: colour), "-solid" (and a sparsely seen solid top is no hollow); no suffix: all of it (and a cup
+#: told from a mug named a cup by their scores for mug)
+STAGES = ("-before", "-achromatic", "-sides", "-categories", "-scan", "-arcs", "-joins", "-tops", "-solid")
 
 
 def _key(r: dict) -> tuple:

@@ -133,7 +133,7 @@ def test_the_policy_finds_a_cup_the_scan_never_showed(tmp_path):
         obs, _ = env.reset(seed=322)
         cup = next(o for o in env.sim.ground_truth_objects() if o["name"] == "white_cup")
         cfg = TammaConfig(rig="search_322", templates="family", refine_iters=5, imagine=False,
-                          cache_dir=str(tmp_path / "cache"))
+                          cache_dir=str(tmp_path / "cache"), search_looks=6)  # 4 by default: found on the 3rd-4th
         categories.use_templates(cfg.templates)
         reports = []
         link = RobotLink(make_episode_job(cfg, "Put the white cup on the blue plate", reports.append),

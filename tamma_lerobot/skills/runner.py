@@ -332,17 +332,15 @@ class TaskRunner:
         solutions saw it (``detailed``: a container's real geoms). Each look goes into ``look_log``. A robot
         without ``wrist_view()`` or a world without ``look()`` (the simulator's ground truth knows
         where things are) skips it."""
-        look, view = getattr(self.world, "look", None), getattr(self.robot, "wrist_view", None)
         # (a robot whose wrist camera gives no depth has no view to look with; asked without a frame read)
-        if (not self.look or look is None or view is None or name not in self.objects()
-                or not getattr(self.robot, "has_wrist_depth", True)):
+        if not self._can_look() or name not in self.objects():
             return False
+        look = self.world.look
         objs = self.objects()
         o = objs[name]
         entry = {"object": name, "why": why, "t_s": round(self.robot.time_s, 1)}
         if self.held is not None:  # the camera rides on the hand: what it holds may fill the view
-            frac, hides = held_in_view(self.held.T_tcp_obj, objs[self.held.name]["size"],
-                                       self.spec(self.held.name).params.get("bbox_centre_x", 0.0))
+            frac, hides = self._held_in_view()
             if hides:
                 entry.update(found=False, why_not=f"the held {self.held.name} stands in front of the wrist camera "
                                                   f"({100 * frac:.0f} % of its view)")
@@ -366,6 +364,17 @@ class TaskRunner:
                 T_after = np.asarray(self.objects()[name]["T_map_obj"], float)
                 ov["T_map_obj"] = T_after @ np.linalg.solve(T_before, np.asarray(ov["T_map_obj"], float))
         return moved
+
+    def _held_in_view(self) -> tuple[float, bool]:
+        """(share of the wrist view, whether it hides the view's centre) of the held object."""
+        name = self.held.name
+        return held_in_view(self.held.T_tcp_obj, self.objects()[name]["size"],
+                            self.spec(name).params.get("bbox_centre_x", 0.0))
+
+    def _can_look(self) -> bool:
+        return bool(self.look and getattr(self.world, "look", None) is not None
+                    and getattr(self.robot, "wrist_view", None) is not None
+                    and getattr(self.robot, "has_wrist_depth", True))
 
     def _view_of(self, centre, what: str, stage: str = "look", detailed=()):
         """Aim the wrist camera at ``centre`` (map) from where the base stands (the first of
@@ -1063,7 +1072,12 @@ class TaskRunner:
         self.pick(bottle, purpose="pour")
         solve = lambda p, n: self._pour_plans(cup, p, n, tilt_deg)  # noqa: E731
         plans = self._reach(objs[cup]["centre"], solve, 3, bottle, "pour", "no reachable pouring sequence over the cup")
-        if self._look(cup, "pour"):
+        if self._can_look() and self._held_in_view()[1] and self._set_down_to_look(bottle, cup):
+            # the cup seen with the hand free; the bottle picked again where it was put down
+            self.pick(bottle, purpose="pour")
+            plans = self._reach(self.objects()[cup]["centre"], solve, 3, bottle, "pour",
+                                "no reachable pouring sequence over the cup")
+        elif self._look(cup, "pour"):
             plans = self._solve_again(self.objects()[cup]["centre"], solve, 3, bottle, "pour",
                                       "no reachable pouring sequence over the cup")
         errors, chosen = [], None
@@ -1117,6 +1131,27 @@ class TaskRunner:
                                 f"no free reachable spot on {tab} to put the bottle down")
         poured = self._liquid_ml(cup)
         return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": put_down}
+
+    def _set_down_to_look(self, bottle: str, cup: str) -> bool:
+        """The held bottle hides the wrist camera's view, and the cup's believed pose carries the
+        scan's and the base's errors: put the bottle down upright on the cup's table beside the base,
+        look at the cup with the hand free, and say whether that was done (the bottle is then on the
+        table; when no spot takes it, it stays in the hand and the cup is poured into where it is
+        believed)."""
+        tab = self.objects()[cup]["table"]
+        x, y, yaw = self.robot.base_pose()
+        p_arm = geometry.T_map_arm((x, y, yaw))[:2, 3]
+        for xy in self.free_spots(tab, bottle, near_xy=p_arm + 0.45 * np.array([math.cos(yaw), math.sin(yaw)]))[:4]:
+            try:
+                self.place(bottle, at=xy, table=tab)
+            except SkillFailure as err:
+                if err.stage not in ("place_plan", "navigate"):
+                    raise
+                self._log("look", f"{bottle} could not be put down at {np.round(xy, 2).tolist()}: {err.reason}")
+                continue
+            self._look(cup, "pour (the bottle put down)")
+            return True
+        return False
 
     def tidy_up(self, table: str, into: str = "basket", categories=SMALL_CATEGORIES) -> dict:
         """Every object of ``categories`` on ``table`` into (or onto) the receptacle ``into``."""

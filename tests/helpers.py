@@ -92,3 +92,31 @@ def reset_small_room(rig: str, seed: int, **env_kw):
         return obs, info, scan["views"], scan["key"], np.asarray(env.sim.base_pose())
     finally:
         env.close()
+
+
+def run_policy_episode(env, obs, cfg, instruction: str, stop=None):
+    """Run the TaMMa policy's episode job for ``instruction`` against ``env`` (reset, its first
+    observation ``obs``) through ``executor.RobotLink``, as ``lerobot-eval`` feeds it, until the env
+    ends it, the job is done or ``stop(reports)`` says so, with ``cfg.templates`` as the process's
+    templates meanwhile (the catalogue's again after). Returns ``(link, reports)`` (the published
+    reports, the last one the latest)."""
+    from tamma_lerobot.objects import categories
+    from tamma_lerobot.policies.tamma.executor import Observation, RobotLink
+    from tamma_lerobot.policies.tamma.pipeline import make_episode_job
+    from tamma_lerobot.robots.mobile_panda.kinematics import pose7_to_matrix
+
+    reports: list[dict] = []
+    categories.use_templates(cfg.templates)
+    try:
+        link = RobotLink(make_episode_job(cfg, instruction, reports.append), env.sim.control_period_s)
+        for _ in range(env._max_episode_steps):
+            a = obs["agent_pos"]
+            o = Observation(a[:7], float(a[7]), a[8:11], rgb=obs["pixels"]["wrist"], depth_m=obs["wrist_depth"],
+                            T_map_cam=pose7_to_matrix(obs["wrist_pose"].astype(float)))
+            obs, _, term, trunc, _ = env.step(link.exchange(o))
+            if term or trunc or link.done.is_set() or (stop is not None and stop(reports)):
+                break
+        link.stop()
+    finally:
+        categories.use_templates("catalogue")
+    return link, reports

@@ -17,15 +17,13 @@ class _Hidden:
 
 
 def test_a_policy_episode_finishes_with_the_truth_hidden(tmp_path, monkeypatch):
+    from helpers import run_policy_episode
+
     from tamma_lerobot import rig as rigs
     from tamma_lerobot.envs.tamma_room import TammaRoomEnv
-    from tamma_lerobot.objects import categories
     from tamma_lerobot.sim.tamma_room import families
     from tamma_lerobot.sim.tamma_room import objects as room_objects
     from tamma_lerobot.policies.tamma.configuration_tamma import TammaConfig
-    from tamma_lerobot.policies.tamma.executor import Observation, RobotLink
-    from tamma_lerobot.policies.tamma.pipeline import make_episode_job
-    from tamma_lerobot.robots.mobile_panda.kinematics import pose7_to_matrix
 
     env = TammaRoomEnv(task="pick_place", width=64, height=48, scan_width=320, scan_height=240, scan_views=12,
                        room_views=0, objects="families", object_split="test", rig="hidden_truth",
@@ -45,19 +43,8 @@ def test_a_policy_episode_finishes_with_the_truth_hidden(tmp_path, monkeypatch):
         room_objects._by_category.cache_clear()
         cfg = TammaConfig(rig="hidden_truth", templates="family", refine_iters=5, imagine=False,
                           cache_dir=str(tmp_path / "cache"))
-        categories.use_templates(cfg.templates)
-        reports = []
-        link = RobotLink(make_episode_job(cfg, info["instruction"], reports.append), env.sim.control_period_s)
-        for _ in range(env._max_episode_steps):
-            a = obs["agent_pos"]
-            o = Observation(a[:7], float(a[7]), a[8:11], rgb=obs["pixels"]["wrist"], depth_m=obs["wrist_depth"],
-                            T_map_cam=pose7_to_matrix(obs["wrist_pose"].astype(float)))
-            obs, r, term, trunc, info = env.step(link.exchange(o))
-            if term or trunc or link.done.is_set():
-                break
-        link.stop()
+        link, reports = run_policy_episode(env, obs, cfg, info["instruction"])
     finally:
-        categories.use_templates("catalogue")
         env.close()
     assert link.error is None, link.error  # no AssertionError from a hidden accessor, no crash
     rep = reports[-1]

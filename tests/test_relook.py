@@ -296,6 +296,7 @@ def test_an_opaque_bottle_seen_as_neck_and_body_is_found_whole(seed):
     assert max(errors) < 0.005, errors
 
 
+@pytest.mark.mujoco
 @pytest.mark.timeout(900)
 def test_a_pour_under_base_drift_puts_the_bottle_down_to_see_the_cup(tmp_path):
     """Dev pour room 403 (train family, three tables) with the benchmark's pose errors: the held
@@ -303,12 +304,10 @@ def test_a_pour_under_base_drift_puts_the_bottle_down_to_see_the_cup(tmp_path):
     it: all 300 ml stayed in the bottle). Now the bottle is put down on the cup's table, the cup is
     looked at with the hand free (its belief moves by the drift, tens of mm) and the bottle is picked
     again."""
+    from helpers import run_policy_episode
+
     from tamma_lerobot.envs.tamma_room import TammaRoomEnv
-    from tamma_lerobot.objects import categories
     from tamma_lerobot.policies.tamma.configuration_tamma import TammaConfig
-    from tamma_lerobot.policies.tamma.executor import Observation, RobotLink
-    from tamma_lerobot.policies.tamma.pipeline import make_episode_job
-    from tamma_lerobot.robots.mobile_panda.kinematics import pose7_to_matrix
 
     env = TammaRoomEnv(task="pour", layout="tables_3", width=160, height=120, scan_width=320, scan_height=240,
                        scan_views=12, room_views=0, objects="families", object_split="train", rig="setdown_403",
@@ -317,19 +316,8 @@ def test_a_pour_under_base_drift_puts_the_bottle_down_to_see_the_cup(tmp_path):
         obs, info = env.reset(seed=403)
         cfg = TammaConfig(rig="setdown_403", templates="family", refine_iters=5, imagine=False,
                           cache_dir=str(tmp_path / "cache"))
-        categories.use_templates(cfg.templates)
-        reports = []
-        link = RobotLink(make_episode_job(cfg, info["instruction"], reports.append), env.sim.control_period_s)
-        for _ in range(env._max_episode_steps):
-            a = obs["agent_pos"]
-            o = Observation(a[:7], float(a[7]), a[8:11], rgb=obs["pixels"]["wrist"], depth_m=obs["wrist_depth"],
-                            T_map_cam=pose7_to_matrix(obs["wrist_pose"].astype(float)))
-            obs, _, term, trunc, info = env.step(link.exchange(o))
-            if term or trunc or link.done.is_set():
-                break
-        link.stop()
+        link, reports = run_policy_episode(env, obs, cfg, info["instruction"])
     finally:
-        categories.use_templates("catalogue")
         env.close()
     assert link.error is None, link.error
     looks = reports[-1]["looks"]

@@ -119,12 +119,10 @@ def test_the_policy_finds_a_cup_the_scan_never_showed(tmp_path):
     320x240): the white cup stands behind the grey basket and no scan view shows a pixel of it, so
     the query finds no white cup. The policy looks where the scan did not show table_0, finds it and
     resolves the task to the new instance."""
+    from helpers import run_policy_episode
+
     from tamma_lerobot.envs.tamma_room import TammaRoomEnv
-    from tamma_lerobot.objects import categories
     from tamma_lerobot.policies.tamma.configuration_tamma import TammaConfig
-    from tamma_lerobot.policies.tamma.executor import Observation, RobotLink
-    from tamma_lerobot.policies.tamma.pipeline import make_episode_job
-    from tamma_lerobot.robots.mobile_panda.kinematics import pose7_to_matrix
 
     env = TammaRoomEnv(task="pick_place", layout="tables_3", width=160, height=120, scan_width=320, scan_height=240,
                        scan_views=12, room_views=0, objects="families", object_split="train", rig="search_322",
@@ -134,20 +132,10 @@ def test_the_policy_finds_a_cup_the_scan_never_showed(tmp_path):
         cup = next(o for o in env.sim.ground_truth_objects() if o["name"] == "white_cup")
         cfg = TammaConfig(rig="search_322", templates="family", refine_iters=5, imagine=False,
                           cache_dir=str(tmp_path / "cache"), search_looks=6)  # 4 by default: found on the 3rd-4th
-        categories.use_templates(cfg.templates)
-        reports = []
-        link = RobotLink(make_episode_job(cfg, "Put the white cup on the blue plate", reports.append),
-                         env.sim.control_period_s)
-        for _ in range(env._max_episode_steps):
-            a = obs["agent_pos"]
-            o = Observation(a[:7], float(a[7]), a[8:11], rgb=obs["pixels"]["wrist"], depth_m=obs["wrist_depth"],
-                            T_map_cam=pose7_to_matrix(obs["wrist_pose"].astype(float)))
-            obs, *_ = env.step(link.exchange(o))
-            if link.done.is_set() or (reports and reports[-1].get("task")):
-                break  # the task is resolved: what follows is the pick & place the other tests run
-        link.stop()
+        # stop once the task is resolved: what follows is the pick & place the other tests run
+        link, reports = run_policy_episode(env, obs, cfg, "Put the white cup on the blue plate",
+                                           stop=lambda reps: bool(reps and reps[-1].get("task")))
     finally:
-        categories.use_templates("catalogue")
         env.close()
     assert link.error is None, link.error
     rep = reports[-1]

@@ -56,7 +56,8 @@ def wall_radii(points_map: np.ndarray, T_map_obj: np.ndarray, height: float, rad
 
 def measured_shape(category: str, points_map: np.ndarray, T_map_obj: np.ndarray, size) -> dict:
     """The family parameters of ``category`` that its wall profile measures (module docstring), as
-    ``{name: value}``; empty when the category has none or the points do not give it."""
+    ``{name: value}`` (as measured: the template holds it to its range); empty when the category
+    has none or the points do not give it."""
     if category not in MEASURED:
         return {}
     sx, sy, sz = (float(s) for s in size)
@@ -64,9 +65,7 @@ def measured_shape(category: str, points_map: np.ndarray, T_map_obj: np.ndarray,
     if radii is None or min(radii) <= 0:
         return {}
     r_foot, r_rim = radii
-    value = {"bowl": r_foot / r_rim}[category]
-    (name, (lo, hi)), = MEASURED[category].items()
-    return {name: round(float(np.clip(value, lo, hi)), 4)}
+    return {"base_fraction": round(r_foot / r_rim, 4)}  # the bowl's, the one category MEASURED has
 
 
 __all__ = ["BAND", "FOOT_M", "MIN_POINTS", "measured_shape", "wall_radii"]

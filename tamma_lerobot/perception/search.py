@@ -64,8 +64,8 @@ class SearchSpot:
 
 def search_spots(points: np.ndarray, table: dict, instances, cell_m: float = 0.03,
                  min_cells: int = 2) -> list[SearchSpot]:
-    """The spots of ``table`` (the runner's table dict: centre, size, yaw, height) to look at, largest
-    first, from the map points the scan saw of it (N, 3) and the scene's ``instances`` (module
+    """The spots of ``table`` (the runner's table dict: centre, size, yaw, height) to look at, those
+    holding stray points first, then the largest, from the map points the scan saw of it (N, 3) and the scene's ``instances`` (module
     docstring). A group of fewer than ``min_cells`` cells counts only when it holds stray points."""
     from scipy import ndimage
 
@@ -137,18 +137,13 @@ def _split(xy: np.ndarray, span_m: float) -> list[np.ndarray]:
 def new_instances(found, existing, first_id: int, margin_m: float = SAME_OBJECT_M) -> list:
     """The instances of ``found`` (fused from search views alone) that none of ``existing`` already
     is (module docstring, step 2), renumbered from ``first_id``."""
+    def same(inst, e) -> bool:
+        other_table = e.subscene is not None and inst.subscene is not None and e.subscene != inst.subscene
+        return not other_table and within_rect(inst.centre, e.centre, e.extent, float(e.yaw), margin_m)
+
     out = []
     for inst in found:
-        c = np.asarray(inst.centre, float)
-        same = False
-        for e in existing:
-            if e.subscene is not None and inst.subscene is not None and e.subscene != inst.subscene:
-                continue
-            ext = np.asarray(e.extent, float)
-            if within_rect(c, e.centre, ext, float(e.yaw), margin_m):
-                same = True
-                break
-        if not same:
+        if not any(same(inst, e) for e in existing):
             out.append(dataclasses.replace(inst, id=first_id + len(out)))
     return out
 

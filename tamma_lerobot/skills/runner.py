@@ -1113,9 +1113,7 @@ class TaskRunner:
             return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": False}
         self._log("pour", f"{poured:.0f} ml in {cup}")
         tab = self.objects()[cup]["table"]
-        x, y, yaw = self.robot.base_pose()
-        p_arm = geometry.T_map_arm((x, y, yaw))[:2, 3]
-        spots = self.free_spots(tab, bottle, near_xy=p_arm + 0.45 * np.array([math.cos(yaw), math.sin(yaw)]))
+        spots = self._spots_before_arm(tab, bottle)
         put_down = False
         for xy in spots[:6]:
             try:
@@ -1132,6 +1130,13 @@ class TaskRunner:
         poured = self._liquid_ml(cup)
         return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": put_down}
 
+    def _spots_before_arm(self, table: str, name: str) -> list:
+        """``free_spots`` of ``table`` for ``name``, nearest the point 0.45 m ahead of the arm's base
+        (map xy) first: where the arm puts a thing down without driving."""
+        x, y, yaw = self.robot.base_pose()
+        xy_arm = geometry.T_map_arm((x, y, yaw))[:2, 3]
+        return self.free_spots(table, name, near_xy=xy_arm + 0.45 * np.array([math.cos(yaw), math.sin(yaw)]))
+
     def _set_down_to_look(self, bottle: str, cup: str) -> bool:
         """The held bottle hides the wrist camera's view, and the cup's believed pose carries the
         scan's and the base's errors: put the bottle down upright on the cup's table beside the base,
@@ -1139,9 +1144,7 @@ class TaskRunner:
         table; when no spot takes it, it stays in the hand and the cup is poured into where it is
         believed)."""
         tab = self.objects()[cup]["table"]
-        x, y, yaw = self.robot.base_pose()
-        p_arm = geometry.T_map_arm((x, y, yaw))[:2, 3]
-        for xy in self.free_spots(tab, bottle, near_xy=p_arm + 0.45 * np.array([math.cos(yaw), math.sin(yaw)]))[:4]:
+        for xy in self._spots_before_arm(tab, bottle)[:4]:
             try:
                 self.place(bottle, at=xy, table=tab)
             except SkillFailure as err:

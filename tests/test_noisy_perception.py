@@ -309,6 +309,35 @@ def test_closing_fingers_centre_the_held_object():
     assert np.allclose(world.objects["bottle"]["T_map_obj"], Hand().T_map_tcp() @ out)
 
 
+def test_a_toy_is_planned_with_the_kind_perception_named():
+    """A toy the segmenter named a car plans with the car's template even where its estimated box
+    fits a duck's better (dev rooms 300-339: the perceived kind was right for 75 of 78 toys, the kind
+    whose box fits best for about 64); the grasp is the car's. Without a perceived kind the box
+    chooses, as before."""
+    from types import SimpleNamespace
+
+    from tamma_lerobot.objects import categories
+    from tamma_lerobot.policies.tamma.perceive import Perception
+    from tamma_lerobot.policies.tamma.world import PerceivedWorld, WorldModel
+
+    categories.use_templates("family")
+    try:
+        duck_box = tuple(categories.category_template("toy", kind="duck").size)
+        assert categories.category_template("toy", duck_box).params["kind"] == "duck"
+        inst = SimpleNamespace(id=3, category="toy", kind="car", extent=np.array(duck_box), subscene="t",
+                               centre=np.array([1.0, 2.0, 0.8]), support_height=0.75, yaw=0.0, colour="red")
+        fake = SimpleNamespace(names={3: "red_car#3"}, tables={})
+        obj = Perception._object(fake, inst)
+        assert obj["kind"] == "car"
+        world = PerceivedWorld(WorldModel(objects={obj["name"]: obj}), robot=None)
+        assert world.spec("red_car#3").params["kind"] == "car"
+        obj.pop("kind")
+        obj["size"] = duck_box
+        assert world.spec("red_car#3").params["kind"] == "duck"
+    finally:
+        categories.use_templates("catalogue")
+
+
 def test_a_fine_pose_far_from_the_coarse_one_needs_a_good_fit():
     """The fine stage's guard, on bench_tamma's numbers: tidy-up baskets whose ICP slid 5-10 cm at
     scores 0.16-0.51 keep their coarse pose (within ~1 cm of the truth there); a toy car 3.1 cm off at

@@ -266,14 +266,15 @@ class Perception:
 
     # ---- coarse -----------------------------------------------------------------------------------
     def _object(self, inst) -> dict:
-        spec = template_spec(inst.category, inst.extent)
+        kind = inst.kind if inst.category == "toy" else None  # a toy's kind (duck, car, robot) as perceived
+        spec = template_spec(inst.category, inst.extent, kind=kind)
         table = self.tables.get(inst.subscene)
         z = float(table["height"]) if table is not None else float(inst.support_height or inst.centre[2] - spec.size[2] / 2)
         T = _T(float(inst.centre[0]), float(inst.centre[1]), z, float(inst.yaw))
         return {"name": self.names[inst.id], "instance": inst.id, "category": inst.category, "colour": inst.colour,
                 "size": tuple(float(s) for s in spec.size), "T_map_obj": T,
                 "centre": (T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3], "table": inst.subscene,
-                "surface": "top", "estimated": "coarse"}
+                "surface": "top", "estimated": "coarse", **({"kind": kind} if kind else {})}
 
     def _confirmed_objects(self) -> dict:
         return {self.names[i.id]: self._object(i) for i in self.semantics.instances
@@ -465,7 +466,7 @@ class Perception:
             except PoseError as err:
                 poses[name] = {"error": str(err)}
                 continue
-            spec = template_spec(o["category"], est.size)
+            spec = template_spec(o["category"], est.size, kind=o.get("kind"))
             T = np.asarray(est.T_map_obj, float)
             fine = (T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3]  # the template box's centre, map frame
             if not trust_fine_pose(o["centre"], fine, est.score, self.cfg.fine_max_shift_m,

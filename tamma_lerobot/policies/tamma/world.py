@@ -159,7 +159,7 @@ class PerceivedWorld:
 
     def spec(self, name: str):
         o = self.model.objects[name]
-        return template_spec(o["category"], o["size"], measured=o.get("measured"))
+        return template_spec(o["category"], o["size"], kind=o.get("kind"), measured=o.get("measured"))
 
     def base_map(self):
         return self.model.base_map

@@ -278,6 +278,26 @@ def test_no_corner_cutting_between_diagonal_obstacles():
         plan_path(wall, (0.25, 0.25), (0.95, 0.95), robot_radius=0.05)
 
 
+def test_a_base_stopped_just_inside_the_band_drives_out():
+    """A base that stopped at the edge of the free space stands a little inside the inflated band (goal
+    tolerance, localisation; dev long room 502: 0.30 m from the shelf after a grasp there, refused
+    as a start in collision). As deep as the follower's footprint check tolerates (half a cell) it
+    plans from the nearest free cell, and the follower drives it there; deeper stays an error."""
+    g = _grid(80, 60, boxes=[(1.8, 0.0, 4.0, 3.0)])  # a wall face at x = 1.8 (its nearest cell centre 1.825)
+    face = 1.825
+    for inside in (0.005, 0.02):
+        start = (face - BASE_RADIUS_M + inside, 1.5)
+        path = plan_path(g, start, (0.5, 1.5))
+        assert np.linalg.norm(path.xy[0] - start) <= 0.1 + 1e-9  # the nearest free cell, not far
+        assert face - path.xy[0][0] > BASE_RADIUS_M  # out of the band
+        f = WaypointFollower(path, g, goal_yaw=None)
+        cmd = f.step((start[0], start[1], math.pi))  # no PathBlocked: it may leave
+        assert cmd.v_mps >= 0.0
+        assert choose_base_goal(g, (0.4, 1.5, 0.75), (*start, math.pi)) is not None
+    with pytest.raises(StartInCollision, match="move the base away"):
+        plan_path(g, (face - BASE_RADIUS_M + 0.04, 1.5), (0.5, 1.5))
+
+
 def test_planning_errors_say_where_and_what_to_do():
     g = _grid(80, 60, boxes=[(0.8, 0.8, 1.2, 1.2), (2.5, 0.0, 2.6, 3.0)])  # the wall cuts the map in two
     with pytest.raises(StartInCollision, match=r"start \(1\.00, 1\.00\).*move the base away from the obst"):

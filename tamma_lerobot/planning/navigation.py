@@ -210,12 +210,38 @@ def _endpoint_cell(grid: OccupancyGrid, cm: _CostMap, xy, robot_radius: float, e
         raise error(f"{which} {_xy_str(xy)} is outside the map x [{x0:.2f}, {x1:.2f}], "
                     f"y [{y0:.2f}, {y1:.2f}]: {fix}")
     cell = (int(cell[0]), int(cell[1]))
+    # a base that stopped at the edge of the free space (its goal tolerance, its localisation) can stand
+    # a little inside the inflated band: as far in as the follower's footprint check allows (the radius
+    # less half a cell) it drives out to the nearest free cell instead of being refused (dev long room
+    # 502: after a grasp at the shelf the base stood 0.30 m from it and could not leave)
+    if start and cm.blocked[cell] and cm.clearance[cell] >= robot_radius - 0.5 * grid.resolution:
+        out = _escape_cell(cm, cell, 2.0)
+        if out is not None:
+            return out
     if cm.blocked[cell]:
         fix = "move the base away from the obstacle, then replan" if start else "choose another goal"
         where = ("is inside an obstacle" if cm.clearance[cell] == 0 else
                  f"is {cm.clearance[cell]:.2f} m from an obstacle or the map edge")
         raise error(f"{which} {_xy_str(xy)} {where}, closer than the {robot_radius:.2f} m base radius: {fix}")
     return cell
+
+
+def _escape_cell(cm: _CostMap, cell: tuple, reach_cells: float) -> tuple | None:
+    """The free cell nearest ``cell`` within ``reach_cells`` (ties: the larger clearance), or None."""
+    r = int(math.ceil(reach_cells))
+    y0, x0 = max(cell[0] - r, 0), max(cell[1] - r, 0)
+    win = ~cm.blocked[y0:cell[0] + r + 1, x0:cell[1] + r + 1]
+    ys, xs = np.nonzero(win)
+    if not len(ys):
+        return None
+    ys, xs = ys + y0, xs + x0
+    d = np.hypot(ys - cell[0], xs - cell[1])
+    keep = d <= reach_cells
+    if not keep.any():
+        return None
+    ys, xs, d = ys[keep], xs[keep], d[keep]
+    k = int(np.lexsort((-cm.clearance[ys, xs], d))[0])
+    return int(ys[k]), int(xs[k])
 
 
 def _grid_graph(cm: _CostMap, resolution: float) -> csr_matrix:

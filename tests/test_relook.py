@@ -326,3 +326,33 @@ def test_a_pour_under_base_drift_puts_the_bottle_down_to_see_the_cup(tmp_path):
     assert seen and seen[0]["found"] and seen[0]["moved_mm"] > 10.0, looks
     # the bottle was picked again after the look: a second grasp look at it
     assert sum(x["why"] == "grasp" and x["object"] == reports[-1]["task"]["object"] for x in looks) == 2, looks
+
+
+@pytest.mark.mujoco
+def test_a_look_at_a_toy_is_taken_whatever_its_stand_in_fits():
+    """A toy's pose template is a stand-in (a box of the kinds' mean extents: ``templates.GENERIC``),
+    so its fit scores low on a toy that is found. Dev room 3's red toy car scores below the look's
+    0.6, yet the fit places it within 12 mm where the belief was 30 mm off: the look now moves the
+    belief (under base drift a kept belief closed the gripper on nothing: dev tidy-up 504)."""
+    from tamma_lerobot.objects import categories
+    from tamma_lerobot.policies.tamma.world import PerceivedWorld, WorldModel
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+    categories.use_templates("family")
+    sim = TammaRoomSim("tables_3", seed=3, width=320, height=240, objects="families", split="train")
+    try:
+        tables = {t["name"]: t for t in sim.ground_truth_tables()}
+        o = next(o for o in sim.ground_truth_objects() if o["name"] == "red_car")
+        view = _view(sim, look_poses(o["centre"], _base_beside(o, tables))[0], np.random.default_rng(3))
+        T = np.array(o["T_map_obj"], float)
+        T[0, 3] += 0.03
+        belief = {"name": "red_car#1", "category": "toy", "colour": "red", "size": tuple(o["size"]),
+                  "T_map_obj": T, "centre": np.asarray(o["centre"], float) + [0.03, 0.0, 0.0], "table": o["table"]}
+        world = PerceivedWorld(WorldModel(objects={"red_car#1": belief}), robot=None, look_radius_m=SPREAD)
+        out = world.look("red_car#1", view)
+        assert out["score"] < 0.6 and out["found"], out
+        moved = world.model.objects["red_car#1"]["centre"]
+        assert np.hypot(*(np.asarray(moved[:2]) - np.asarray(o["centre"][:2]))) < 0.012, (moved, o["centre"])
+    finally:
+        sim.close()
+        categories.use_templates("catalogue")

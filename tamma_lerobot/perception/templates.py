@@ -92,6 +92,11 @@ SYMMETRY = {
     "sponge": Symmetry("discrete", 2),
     "toy": Symmetry("discrete", 2),
 }
+#: categories whose members share no shape, so their template is a stand-in (``toy``: a box of the
+#: kinds' mean extents): a fit to it places the object but its score says nothing about whether the
+#: object was found (dev rooms 0-5, 28 looks at toys: fits scoring 0.43-0.49 were 4-11 mm from the
+#: truth, fits scoring above 0.8 up to 27 mm)
+GENERIC = frozenset({"toy"})
 
 
 # ---- parts ------------------------------------------------------------------------------------
@@ -356,6 +361,7 @@ def get_template(category: str, spacing_m: float = 0.003, max_points: int = 2000
 
 __all__ = [
     "CATEGORIES",
+    "GENERIC",
     "SYMMETRY",
     "Box",
     "Revolved",

@@ -31,6 +31,7 @@ import numpy as np
 
 from tamma_lerobot.geometry.transforms import pose, quat_wxyz_to_matrix
 from tamma_lerobot.objects.categories import category_template
+from tamma_lerobot.perception.templates import GENERIC
 from tamma_lerobot.skills import HoldLost, TaskRunner
 
 EMPTY_GRIP_M = 0.0025  # the fingers closed to less than this: nothing between them
@@ -185,8 +186,9 @@ class PerceivedWorld:
         """Find ``name`` in the wrist ``view`` and move its believed position there (module
         docstring). Returns what the look found: ``found``, ``moved_mm`` (xy), ``score``, ``n_points``,
         the region's colour, whether its depth was completed (``completed``: glass, ``filled_px``), or
-        ``why_not``. A fit poorer than ``look_min_score`` or a shift beyond
-        ``look_radius_m`` leaves the belief as it was."""
+        ``why_not``. A fit poorer than ``look_min_score`` (except to a category's stand-in template,
+        ``perception.templates.GENERIC``: a toy) or a shift beyond ``look_radius_m`` leaves the belief
+        as it was."""
         from tamma_lerobot.perception.pose import PoseError
         from tamma_lerobot.perception.relook import locate_in_view
 
@@ -204,7 +206,7 @@ class PerceivedWorld:
         shift = np.asarray(est.T_map_obj, float)[:2, 3] - T[:2, 3]
         out = {"score": round(float(est.score), 3), "n_points": int(est.n_points), **seen,
                "shift_mm": round(1000 * float(np.hypot(*shift)), 1)}
-        if est.score < self.look_min_score:
+        if est.score < self.look_min_score and o["category"] not in GENERIC:  # a stand-in's score says nothing
             return {**out, "found": False, "why_not": f"fit {est.score:.2f} < {self.look_min_score}"}
         if float(np.hypot(*shift)) > self.look_radius_m:
             return {**out, "found": False, "why_not": f"{out['shift_mm']:.0f} mm from the belief"}

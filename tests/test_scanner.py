@@ -138,11 +138,15 @@ def test_scan_through_lerobot_record_gives_posed_views_and_survives_a_camera_fau
     from tamma_lerobot.robots.mobile_panda.kinematics import pose7_to_matrix
 
     root = tmp_path / "scan"
-    cam = "--robot.cameras={wrist: {type: tamma_sim_rgbd, width: 160, height: 120, fps: 10, fault_after_reads: 1000}}"  # 2 reads (rgb, depth) per frame
+    # 2 reads (rgb, depth) per frame; lerobot-record's episode time is wall-clock, so on a loaded machine
+    # episode 0 records fewer than its 600 frames (under a full suite 45 s gave 3 of the 4 views): the
+    # fault comes 50 frames into episode 1 at full speed, and still in episode 1 for any episode 0 of
+    # more than 50 frames
+    cam = "--robot.cameras={wrist: {type: tamma_sim_rgbd, width: 160, height: 120, fps: 10, fault_after_reads: 1300}}"
     proc = run([BIN / "lerobot-record", "--robot.type=tamma_mobile_panda", "--robot.base_action=goal", cam,
                 "--teleop.type=tamma_scanner", "--teleop.views_per_target=4", "--teleop.stations=2",
                 "--dataset.repo_id=local/scan", f"--dataset.root={root}", "--dataset.num_episodes=3",
-                "--dataset.episode_time_s=45", "--dataset.reset_time_s=0", "--dataset.fps=10",
+                "--dataset.episode_time_s=60", "--dataset.reset_time_s=0", "--dataset.fps=10",
                 "--dataset.push_to_hub=false", "--dataset.single_task=scan", "--display_data=false",
                 "--play_sounds=false"], tmp_path, check=False)
     log = proc.stdout + proc.stderr

@@ -230,17 +230,14 @@ def _escape_cell(cm: _CostMap, cell: tuple, reach_cells: float) -> tuple | None:
     """The free cell nearest ``cell`` within ``reach_cells`` (ties: the larger clearance), or None."""
     r = int(math.ceil(reach_cells))
     y0, x0 = max(cell[0] - r, 0), max(cell[1] - r, 0)
-    win = ~cm.blocked[y0:cell[0] + r + 1, x0:cell[1] + r + 1]
-    ys, xs = np.nonzero(win)
-    if not len(ys):
-        return None
+    ys, xs = np.nonzero(~cm.blocked[y0:cell[0] + r + 1, x0:cell[1] + r + 1])
     ys, xs = ys + y0, xs + x0
     d = np.hypot(ys - cell[0], xs - cell[1])
     keep = d <= reach_cells
     if not keep.any():
         return None
     ys, xs, d = ys[keep], xs[keep], d[keep]
-    k = int(np.lexsort((-cm.clearance[ys, xs], d))[0])
+    k = int(np.lexsort((-cm.clearance[ys, xs], d))[0])  # nearest first, then the larger clearance
     return int(ys[k]), int(xs[k])
 
 

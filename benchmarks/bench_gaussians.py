@@ -59,7 +59,7 @@ def scan(width: int, height: int, subscenes=None, room_views: int = 3):
     views = sim_scan(sim, n_views=20, room_views=room_views, subscenes=subscenes)
     labels = []
     for v in views:
-        lab = sim.segmentation(v.T_map_cam)["labels"].astype(np.int64)
+        lab = sim.view_segmentation(v)["labels"].astype(np.int64)
         lab[lab == 0] = -1
         labels.append(lab)
     names = list(sim.label_names)

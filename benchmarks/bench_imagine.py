@@ -72,7 +72,7 @@ def scan(sim, table: dict, names: list[str], n: int = 8):
                               subscene=table["name"])
     labels = []
     for v in views:
-        lab = sim.segmentation(v.T_map_cam)["labels"].astype(np.int64)
+        lab = sim.view_segmentation(v)["labels"].astype(np.int64)
         lab[lab == 0] = -1
         labels.append(lab)
     return views, labels

@@ -74,7 +74,7 @@ def seen_pixels(sim, views) -> dict[str, int]:
     poses): 0 = no view saw it, so perception could not have found it."""
     names, count = None, None
     for v in views:
-        lab = sim.segmentation(v.T_map_cam, size=(v.depth.shape[1], v.depth.shape[0]))
+        lab = sim.view_segmentation(v)
         if names is None:
             names, count = lab["label_names"], np.zeros(len(lab["label_names"]), np.int64)
         count += np.bincount(lab["labels"].ravel(), minlength=len(names))

@@ -32,7 +32,7 @@ def _named(colour: str | None, use_orientation: bool, seed: int = 204, categorie
         seg = classical.ClassicalSegmenter()
         ok = n = 0
         for v in views:
-            labels = sim.segmentation(v.T_map_cam, size=(320, 240))
+            labels = sim.view_segmentation(v)
             names = labels["label_names"]
             for m in seg.segment(v).masks:
                 lab = np.bincount(labels["labels"][m.mask], minlength=len(names)).argmax()

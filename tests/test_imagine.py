@@ -95,7 +95,7 @@ def scene(room_sims):
                               subscene="table_0")
     labels = []
     for v in views:
-        lab = sim.segmentation(v.T_map_cam)["labels"].astype(np.int64)
+        lab = sim.view_segmentation(v)["labels"].astype(np.int64)
         lab[lab == 0] = -1
         labels.append(lab)
     mem = SceneMemory.build(views, labels, instance_names=names)

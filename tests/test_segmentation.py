@@ -146,7 +146,7 @@ def test_classical_masks_match_the_simulator_masks(scan):
     for v in views[::2]:
         res = seg.segment(v)
         assert isinstance(res, ViewSegmentation) and res.backend == "classical" and res.shape_category
-        gt = sim.segmentation(v.T_map_cam)
+        gt = sim.view_segmentation(v)
         names = np.array(gt["label_names"])[gt["labels"]]
         for m in res.masks:
             assert m.mask.shape == v.depth.shape and m.mask.dtype == bool
@@ -187,7 +187,7 @@ def test_oracle_segmenter_is_ground_truth(scan):
     sim, views = scan
     seg = get_segmenter("oracle", sim=sim)
     res = seg.segment(views[2])
-    gt = sim.segmentation(views[2].T_map_cam)
+    gt = sim.view_segmentation(views[2])
     names = np.array(gt["label_names"])
     specs = sim.object_specs
     assert res.masks and res.backend == "oracle"
@@ -259,7 +259,7 @@ def test_shipped_unet_weights_segment_the_room(scan):
     hits = n = 0
     for v in views[1::3]:
         res = seg.segment(v)
-        gt = sim.segmentation(v.T_map_cam)
+        gt = sim.view_segmentation(v)
         names = np.array(gt["label_names"])[gt["labels"]]
         for obj, spec in sim.object_specs.items():
             g = names == obj

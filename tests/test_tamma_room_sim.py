@@ -525,3 +525,26 @@ def test_the_oracle_does_the_long_task():
         assert [s["success"] for s in out["steps"]] == [True, True, True]
     finally:
         sim.close()
+
+
+def test_a_placed_view_can_leave_the_robot_out_and_the_scan_does(room_sim):
+    """``sim_scan`` places the camera without driving there: the robot still stands at its start, where
+    a robot recording the view would not be, so its views are rendered (and labelled) without it; the
+    robot's geoms still collide."""
+    from tamma_lerobot.sim.tamma_room.scan import sim_scan
+    from tamma_lerobot.teleoperators.scanner.scan_plan import look_at
+
+    with room_sim("three_tables", seed=0, width=160, height=120) as sim:
+        x, y, _ = sim.base_pose()
+        T = look_at(np.array([x + 1.5, y, 1.2]), np.array([x, y, 0.5]))  # 1.5 m away, looking at the robot
+        robot = sim.label_names.index("robot")
+        seen, hidden = sim.render_view(T), sim.render_view(T, hide_robot=True)
+        lab, lab_h = sim.segmentation(T)["labels"], sim.segmentation(T, hide_robot=True)["labels"]
+        mask = lab == robot
+        assert mask.sum() > 200 and not (lab_h == robot).any()
+        assert (seen["depth"][mask] < hidden["depth"][mask] - 0.1).mean() > 0.9  # what is behind it now
+        assert np.array_equal(seen["depth"][~mask], hidden["depth"][~mask])
+        assert int(sim.model.geom_contype[sim._robot_geoms].max()) > 0  # a visual group only
+        views = sim_scan(sim, n_views=4, room_views=1, subscenes=["table_1"])
+        assert all(v.meta["robot_hidden"] for v in views)
+        assert not any((sim.view_segmentation(v)["labels"] == robot).any() for v in views)

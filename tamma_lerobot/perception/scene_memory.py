@@ -400,8 +400,10 @@ class SceneMemory:
             subscene = self._nearest_subscene(rest, obj.means.detach())
         if copy:
             ids = model.instance
-            new_id = int(new_id) if new_id is not None else int(ids.max()) + 1
-            if bool((ids == new_id).any()):
+            # after every id a Gaussian has and every named one (a name with no Gaussians, as an object
+            # no view showed, is still that object's id)
+            new_id = int(new_id) if new_id is not None else 1 + max(int(ids.max()), *self.instance_names, -1)
+            if bool((ids == new_id).any()) or new_id in self.instance_names:
                 raise SceneMemoryError(f"new_id {new_id} is already an instance; pick an unused id")
         else:
             new_id = int(instance_id) if new_id is None else int(new_id)

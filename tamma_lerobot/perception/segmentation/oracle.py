@@ -1,6 +1,6 @@
 """ORACLE segmenter: masks from the simulator's segmentation buffer (ground truth).
 
-``SimOracleSegmenter(sim)`` renders ``sim.segmentation(view.T_map_cam)`` for each view and returns
+``SimOracleSegmenter(sim)`` renders ``sim.view_segmentation(view)`` for each view and returns
 one mask per object label in it. With ``labels="gt"`` (default) the category, kind and colour are the
 catalogue's and the support height is the object's true bottom: everything is ground truth, an upper
 bound for the fusion and query stages, never a perception result and never the default backend.
@@ -50,7 +50,7 @@ class SimOracleSegmenter(Segmenter):
 
     def segment(self, view) -> ViewSegmentation:
         t0 = time.perf_counter()
-        seg = self.sim.segmentation(np.asarray(view.T_map_cam, float))
+        seg = self.sim.view_segmentation(view)
         lab, names = seg["labels"], seg["label_names"]
         H, W = lab.shape
         min_px = max(5, int(self.min_pixels * H * W / 76800))

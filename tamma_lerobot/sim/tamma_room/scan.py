@@ -3,8 +3,9 @@
 - ``sim_scan(sim)``: the scan plan of the ``tamma_scanner`` teleoperator (``scan_plan.plan_views``:
   base stations around each subscene, IK-reachable wrist views aimed at it, plus room overviews)
   rendered with the simulator's wrist sensor placed at each planned camera pose, without driving
-  there. The images are what the robot would record at those poses; the time it takes to drive is
-  not spent.
+  there, and without the robot (it still stands at its start). The images are what the robot would
+  record at those poses (but for its own arm and base, which the views aimed at a table rarely
+  show); the time it takes to drive is not spent.
 - ``driven_scan(sim)``: the scan recorded by driving: the ``tamma_scanner`` teleoperator's own
   program runs against a ``tamma_mobile_panda`` (``base_action=goal``, the ``sim`` backend) whose
   backend is the given simulator (``SharedSimBackend``: the same room, not a new one), frame by frame
@@ -60,10 +61,13 @@ def sim_scan(sim, n_views: int = 20, room_views: int = 3, targets: list[dict] | 
 
 
 def _render(sim, T_map_cam, subscene, name, base_pose, size=None) -> RGBDView:
-    f = sim.render_view(T_map_cam, size=size)
+    # the camera is placed, not carried there: the robot still stands at its start, where a robot
+    # recording this view would not be (a view aimed over a table near the start showed its base as
+    # an object: catalogue room 0, a 'white bottle' on table_1 at the robot's start)
+    f = sim.render_view(T_map_cam, size=size, hide_robot=True)
     return RGBDView(f["rgb"], f["depth"].astype(np.float32), np.asarray(f["T_map_cam"], float),
                     PinholeIntrinsics.from_dict(f["intrinsics"]), subscene,
-                    {"name": name, "base_pose": tuple(float(x) for x in base_pose)})
+                    {"name": name, "base_pose": tuple(float(x) for x in base_pose), "robot_hidden": True})
 
 
 # ---- the scan recorded by driving ---------------------------------------------------------------

@@ -95,7 +95,7 @@ def dataset_from_views(sim, views, size: tuple[int, int] = (160, 120)) -> dict[s
     w, h = size
     xs, ys, bs = [], [], []
     for v in views:
-        lab = sim.segmentation(v.T_map_cam)["labels"]
+        lab = sim.view_segmentation(v)["labels"]
         P, _ = lift_view(v)
         xs.append(make_input(v.rgb, v.depth, P[..., 2], size).astype(np.float16))
         ys.append(cv2.resize(cls_of[lab], (w, h), interpolation=cv2.INTER_NEAREST))

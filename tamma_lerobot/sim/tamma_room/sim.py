@@ -34,6 +34,9 @@ from tamma_lerobot.robots.mobile_panda import assets, geometry
 from . import objects as O
 from . import scene as S
 
+#: the MuJoCo visual group of the robot's geoms (``render_view(hide_robot=True)`` leaves it out)
+ROBOT_GEOM_GROUP = 3
+
 _SETTLE_MAX_S, _SETTLE_MIN_S = 2.0, 0.3
 OBJECT_SETS = ("catalogue", "families")
 STABLE_LIN_MPS, STABLE_ANG_RPS = 0.01, 0.2  # is_stable thresholds
@@ -89,6 +92,10 @@ class TammaRoomSim:
         self._renderers: list = []
         self._vopt = mujoco.MjvOption()
         self._vopt.flags[mujoco.mjtVisFlag.mjVIS_ISLAND] = False  # on by default: it recolours by island
+        self._vopt.geomgroup[ROBOT_GEOM_GROUP] = 1  # the robot (hidden by default from groups 3-5)
+        self._vopt_no_robot = mujoco.MjvOption()
+        self._vopt_no_robot.flags[mujoco.mjtVisFlag.mjVIS_ISLAND] = False
+        self._vopt_no_robot.geomgroup[ROBOT_GEOM_GROUP] = 0
         weakref.finalize(self, _close_renderers, self._renderers)
 
         self._xml: str | None = None
@@ -178,6 +185,7 @@ class TammaRoomSim:
                 owner = "floor" if gname == "floor" else "wall"
             self._geom_owner.append(owner)
         self._robot_geoms = np.array([g for g in range(m.ngeom) if self._geom_owner[g] == "robot"])
+        m.geom_group[self._robot_geoms] = ROBOT_GEOM_GROUP  # a visual group only: collisions are unchanged
         self._base_geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body("base").id
                                      and m.geom_contype[g]])
         self.label_names = ["none", *names, "liquid", *self._sub_specs, *self._obs_specs,
@@ -445,10 +453,10 @@ class TammaRoomSim:
         mujoco.mj_camlight(m, d)
         return self._cam_view, self._T_map_cam(self._cam_view)
 
-    def _render(self, T_map_cam, size=None) -> dict:
+    def _render(self, T_map_cam, size=None, hide_robot: bool = False) -> dict:
         cam, T = self._camera_for(T_map_cam)
         r = self._get_renderer(size)
-        r.update_scene(self.data, camera=cam, scene_option=self._vopt)
+        r.update_scene(self.data, camera=cam, scene_option=self._vopt_no_robot if hide_robot else self._vopt)
         rgb = r.render()
         r.enable_depth_rendering()
         try:
@@ -465,20 +473,24 @@ class TammaRoomSim:
         intrinsics (``geometry.camera_intrinsics(width, height)``)."""
         return self._render(None)
 
-    def render_view(self, T_map_cam: np.ndarray, size: tuple[int, int] | None = None) -> dict:
+    def render_view(self, T_map_cam: np.ndarray, size: tuple[int, int] | None = None,
+                    hide_robot: bool = False) -> dict:
         """The same sensor placed anywhere (room overview and scan views): same dict as ``render_wrist``;
         ``size`` = (width, height) renders the same lens at another resolution (a scan recorded at a
-        higher resolution than the control stream)."""
-        return self._render(T_map_cam, size)
+        higher resolution than the control stream). ``hide_robot``: render without the robot, for a
+        view the robot itself takes from elsewhere (``scan.sim_scan`` places the camera without
+        driving there; the robot left standing at its start is not in the room it would record)."""
+        return self._render(T_map_cam, size, hide_robot)
 
     # ---- ground truth (evaluators, oracles and tests only) --------------------------------------
-    def segmentation(self, T_map_cam: np.ndarray | None = None, size: tuple[int, int] | None = None) -> dict:
-        """Ground-truth masks from the wrist camera (or a camera at ``T_map_cam``; ``size`` as in
-        ``render_view``): ``labels`` int32 (H, W) indexing ``label_names`` (0 = none), ``geom_ids``
-        int32 (H, W) (-1 = none)."""
+    def segmentation(self, T_map_cam: np.ndarray | None = None, size: tuple[int, int] | None = None,
+                     hide_robot: bool = False) -> dict:
+        """Ground-truth masks from the wrist camera (or a camera at ``T_map_cam``; ``size`` and
+        ``hide_robot`` as in ``render_view``): ``labels`` int32 (H, W) indexing ``label_names`` (0 =
+        none), ``geom_ids`` int32 (H, W) (-1 = none)."""
         cam, _ = self._camera_for(T_map_cam)
         r = self._get_renderer(size)
-        r.update_scene(self.data, camera=cam, scene_option=self._vopt)
+        r.update_scene(self.data, camera=cam, scene_option=self._vopt_no_robot if hide_robot else self._vopt)
         r.enable_segmentation_rendering()
         try:
             seg = r.render()
@@ -486,6 +498,13 @@ class TammaRoomSim:
             r.disable_segmentation_rendering()
         gid = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1).astype(np.int32)
         return {"labels": self._geom_label[gid], "geom_ids": gid, "label_names": list(self.label_names)}
+
+    def view_segmentation(self, view) -> dict:
+        """``segmentation`` of a posed view (``perception.views.RGBDView``) as it was rendered: at its
+        pose and size, without the robot when it was rendered without it (``scan.sim_scan``)."""
+        h, w = np.asarray(view.depth).shape[:2]
+        return self.segmentation(np.asarray(view.T_map_cam, float), size=(w, h),
+                                 hide_robot=bool((getattr(view, "meta", None) or {}).get("robot_hidden")))
 
     def _support_of(self, p_bottom: np.ndarray) -> tuple[str | None, str | None]:
         for name, (x, y, yaw) in self.room.subscenes.items():

@@ -78,8 +78,13 @@ def test_driven_views_depth_matches_a_render_at_their_pose(scanned):
     for v in views:
         assert v.rgb.shape == (H, W, 3) and v.depth.shape == (H, W) and v.depth.dtype == np.float32
         assert (v.intrinsics.width, v.intrinsics.height) == (W, H)
-        f = sim.render_view(v.T_map_cam, size=(W, H))  # the robot is back at its start: not in the picture
-        both = (v.depth > 0) & (f["depth"] > 0)
+        f = sim.render_view(v.T_map_cam, size=(W, H))
+        # the robot is back at its start, which a view aimed over the table may show far behind it
+        # (seed 0's first view: 181 pixels 3.7 m away); where it was while the view was recorded, the
+        # view shows what is behind it
+        seg = sim.segmentation(v.T_map_cam, size=(W, H))
+        robot = seg["labels"] == seg["label_names"].index("robot")
+        both = (v.depth > 0) & (f["depth"] > 0) & ~robot
         assert both.mean() > 0.8
         close = np.abs(v.depth - f["depth"])[both] < 0.002
         assert close.mean() > 0.99, close.mean()

@@ -19,6 +19,7 @@ from tamma_lerobot.robots.mobile_panda.kinematics import PandaKinematics
 from tamma_lerobot.teleoperators.scanner.scan_plan import (
     ScanPlanningError,
     ScanTarget,
+    aim_above_m,
     find_stations,
     look_at,
     plan_room_views,
@@ -90,13 +91,40 @@ def test_views_put_the_camera_where_planned_and_aim_at_the_target(planner):
         assert np.linalg.norm(T[:3, 3] - v.T_map_cam[:3, 3]) < 1e-3
         cosang = (np.trace(T[:3, :3].T @ v.T_map_cam[:3, :3]) - 1) / 2
         assert math.degrees(math.acos(min(1.0, cosang))) < 0.5
-        # the target projects to the image centre, in front of the camera
-        p = np.linalg.inv(T) @ np.array([0.0, 0.0, 0.74, 1.0])
+        # the point aim_above_m() over the target's top projects to the image centre, in front of the camera
+        p = np.linalg.inv(T) @ np.array([0.0, 0.0, 0.74 + aim_above_m(), 1.0])
         assert p[2] > 0.2
         u, w, _ = K @ (p[:3] / p[2])
         assert abs(u - 320) < 2 and abs(w - 240) < 2
     # never inside the table: the planner's scene for the last station holds it
     assert not any(planner.in_collision(v.q) for v in views if v.station == views[-1].station)
+
+
+def test_views_frame_tall_objects_on_the_far_side_of_the_table(planner):
+    """The top of a bottle of the template's height (0.21 m) on the half of the table away from the
+    camera: aimed at the table top itself, every view of this 1.0 x 0.6 m table cut it off (dev rooms:
+    7 of 15 bottles were never seen whole in the scan, and were named cups); aimed aim_above_m()
+    higher, the views from 0.45 m off or more see it, and at most half the tops are cut (the
+    stations 0.25 m off look down too steeply for any aim)."""
+    grid = room_with_table()
+    target = ScanTarget("t", 0.0, 0.0, 0.74)
+    K = np.array([[615.0, 0, 320], [0, 615.0, 240], [0, 0, 1]])
+
+    def cut_tops(aim_above):
+        cut = []
+        for v in plan_views(planner, grid, target, n_views=12, n_stations=5, aim_above=aim_above):
+            off = np.linalg.norm(v.T_map_cam[:2, 3])
+            away = -v.T_map_cam[:2, 3] / off  # from the camera across the table
+            for d in (0.15, 0.25):  # inside the top's far half
+                p = np.linalg.inv(v.T_map_cam) @ np.array([*(d * away), 0.74 + 0.21, 1.0])
+                u, w, _ = K @ (p[:3] / p[2])
+                cut.append((off, not (0 <= u < 640 and 0 <= w < 480)))
+        return cut
+
+    assert all(c for _, c in cut_tops(0.0))
+    now = cut_tops(None)
+    assert not any(c for off, c in now if off >= 0.45), now
+    assert sum(c for _, c in now) <= len(now) // 2, now
 
 
 def test_every_station_gets_its_share_of_the_views(planner):

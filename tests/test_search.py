@@ -114,26 +114,27 @@ def test_the_search_looks_at_stray_points_first_then_the_nearest_table_and_never
 
 @pytest.mark.mujoco
 @pytest.mark.timeout(900)
-def test_the_policy_finds_a_cup_the_scan_never_showed(tmp_path):
-    """Dev room 322 (train split, three tables, the bench's scan: D435 noise, 12 views per table at
-    320x240): the white cup stands behind the grey basket and no scan view shows a pixel of it, so
-    the query finds no white cup. The policy looks where the scan did not show table_0, finds it and
-    resolves the task to the new instance."""
+def test_the_policy_finds_a_sponge_the_scan_never_showed(tmp_path):
+    """Dev room 312 (train split, three tables, the bench's scan: D435 noise, 12 views per table at
+    320x240): the yellow sponge lies behind the brown basket and no scan view shows a pixel of it
+    (one of the two such objects of the recognition bench's dev rooms 300-339), so the query finds
+    no yellow sponge. The policy looks where the scan did not show table_1, finds it (on the 2nd
+    look) and resolves the task to the new instance."""
     from helpers import run_policy_episode
 
     from tamma_lerobot.envs.tamma_room import TammaRoomEnv
     from tamma_lerobot.policies.tamma.configuration_tamma import TammaConfig
 
     env = TammaRoomEnv(task="pick_place", layout="tables_3", width=160, height=120, scan_width=320, scan_height=240,
-                       scan_views=12, room_views=0, objects="families", object_split="train", rig="search_322",
+                       scan_views=12, room_views=0, objects="families", object_split="train", rig="search_312",
                        noise=True, episode_length=3000)
     try:
-        obs, _ = env.reset(seed=322)
-        cup = next(o for o in env.sim.ground_truth_objects() if o["name"] == "white_cup")
-        cfg = TammaConfig(rig="search_322", templates="family", refine_iters=5, imagine=False,
-                          cache_dir=str(tmp_path / "cache"), search_looks=6)  # 4 by default: found on the 3rd-4th
+        obs, _ = env.reset(seed=312)
+        obj = next(o for o in env.sim.ground_truth_objects() if o["name"] == "yellow_sponge")
+        cfg = TammaConfig(rig="search_312", templates="family", refine_iters=5, imagine=False,
+                          cache_dir=str(tmp_path / "cache"))  # search_looks: the default (4)
         # stop once the task is resolved: what follows is the pick & place the other tests run
-        link, reports = run_policy_episode(env, obs, cfg, "Put the white cup on the blue plate",
+        link, reports = run_policy_episode(env, obs, cfg, "Put the yellow sponge on the green bowl",
                                            stop=lambda reps: bool(reps and reps[-1].get("task")))
     finally:
         env.close()
@@ -142,7 +143,7 @@ def test_the_policy_finds_a_cup_the_scan_never_showed(tmp_path):
     search = rep["search"]
     assert search["found"] and rep["stage"] != "abort", rep.get("message")
     assert 1 <= len(search["looks"]) <= cfg.search_looks
-    assert any("white cup" in lk.get("added", []) for lk in search["looks"])
-    assert rep["task"]["object"].startswith("white_cup")
+    assert any("yellow sponge" in lk.get("added", []) for lk in search["looks"])
+    assert rep["task"]["object"].startswith("yellow_sponge")
     coarse = np.asarray(rep["perception"]["coarse"][rep["task"]["object"]])
-    assert np.hypot(*(coarse[:2] - np.asarray(cup["centre"])[:2])) < 0.03  # the cup the search saw
+    assert np.hypot(*(coarse[:2] - np.asarray(obj["centre"])[:2])) < 0.03  # the sponge the search saw

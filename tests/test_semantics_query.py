@@ -80,7 +80,7 @@ def test_instance_images_label_the_right_pixels(room):
     for v, img in list(zip(views, scene.instance_images, strict=True))[::4]:
         assert img.shape == v.depth.shape and img.dtype == np.int32
         assert img.min() >= -1 and img.max() < len(scene.instances)
-        seg = sim.segmentation(v.T_map_cam)
+        seg = sim.view_segmentation(v)
         names = np.array(seg["label_names"])[seg["labels"]]
         for iid, name in gt_name.items():
             sel = img == iid

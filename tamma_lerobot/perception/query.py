@@ -615,7 +615,8 @@ def _match(q: ObjectQuery, insts: list, have: str, soft_min: float, soft_ratio: 
                 [_label(i) for i in insts],
             )
     raise UnknownObjectError(
-        f"nothing in the scene is a {q.describe()} (query {q.text!r}); the scene has: {have}",
+        f"nothing in the scene is {'an' if q.describe()[:1].lower() in 'aeiou' else 'a'} {q.describe()} "
+        f"(query {q.text!r}); the scene has: {have}",
         q,
         [_label(i) for i in insts],
     )

@@ -11,6 +11,7 @@ as a box from the floor to its top (its extent read off the grid), so the arm ne
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -141,17 +142,36 @@ def set_station_scene(planner, grid, target: ScanTarget | None, base_pose) -> No
         planner.add_box("table", box[1], np.linalg.inv(geometry.T_map_arm(base_pose)) @ box[0])
 
 
+@functools.lru_cache(maxsize=1)
+def aim_above_m() -> float:
+    """How far above a subscene's top the scan views aim: the middle of the tallest thing a table
+    holds, half the tallest category's typical height (``objects.family_templates``: the bottle's
+    0.21 m, so 0.105 m). Aimed at the top itself, a view from 0.30 m above the table put the image's
+    upper edge about 10 deg below the horizon, so a tall object on the far half of the table lost its
+    top: on dev rooms (pour 400-405, pick & place 200-205, long 500-502; 12 scan views per table at
+    320x240) 7 of 15 bottles were never seen whole in any scan view (named cups, or fused from their
+    lower half), and 25 of 231 objects; aimed 0.105 m higher, 0 bottles and 8 objects (6 of them on
+    the long task's shelf), with the table top as covered as before (0.7 % more 3 cm cells seen).
+    Swept on pour 400-405: 0.08 m left one bottle never whole, 0.12 and 0.16 m none, 0.16 m fewer
+    whole views of the rest."""
+    from tamma_lerobot.objects.family_templates import TRAIN_MEANS, fit_template
+
+    return max(fit_template(c).size[2] for c in TRAIN_MEANS) / 2.0
+
+
 def plan_views(planner, grid, target: ScanTarget, n_views: int = 20, n_stations: int = 5,
-               heights_m=(0.30, 0.50), lateral_m=(-0.12, 0.12), forward_m: float = 0.38) -> list[ScanView]:
+               heights_m=(0.30, 0.50), lateral_m=(-0.12, 0.12), forward_m: float = 0.38,
+               aim_above: float | None = None) -> list[ScanView]:
     """About ``n_views`` views of ``target``: ``n_stations`` stations x (heights x lateral offsets),
-    each solved by collision-free IK; views the arm cannot reach are dropped."""
+    each aimed ``aim_above`` (m; default :func:`aim_above_m`) over the target's top and solved by
+    collision-free IK; views the arm cannot reach are dropped."""
     stations = find_stations(grid, target, n_stations)
     # every station gets its share: n_views // stations each, one more for the first n_views % stations
     # (cutting the list at n_views dropped the last stations' views, so a side of the table went unseen)
     share, extra = divmod(max(1, n_views), len(stations))
     offsets_all = [(h, lat) for h in heights_m for lat in lateral_m]
     T_hand_tcp = _T_hand_tcp()
-    aim = np.array([target.x, target.y, target.z])
+    aim = np.array([target.x, target.y, target.z + (aim_above_m() if aim_above is None else aim_above)])
     views: list[ScanView] = []
     for si, base in enumerate(stations):
         set_station_scene(planner, grid, target, base)

@@ -316,3 +316,28 @@ def test_tidy_up_into_the_basket(sim, planner):
     _check_result(res)
     assert sorted(res["inside"]) == sorted(todo)
     assert all(_bottom_in(sim, n, "basket") for n in todo)
+
+
+def test_a_carried_bottle_is_tucked_over_the_base(planner):
+    """Dev pour room 407 (train families): the pour's level grip on the bottle, then the carry pose.
+    Held out toward where it was grasped, the arm reached 0.29 m beyond the base's footprint and, the
+    base turning in place beside a table, the elbow struck its top and the bottle dropped. Tucked
+    behind the mount, the arm's frames (padded) and the bottle stay over the footprint, upright."""
+    from tamma_lerobot.envs.tamma_room import TammaRoomEnv
+    from tamma_lerobot.robots.mobile_panda import geometry
+
+    env = TammaRoomEnv(task="pour", layout="tables_3", width=96, height=72, scan_views=0, room_views=0,
+                       objects="families", object_split="train", noise=False, rig="test_tucked_carry")
+    try:
+        env.reset(seed=407)
+        sim, name = env.sim, env.task["object"]
+        runner = oracle_runner(sim, planner=planner)
+        runner.pick(name, "pour")
+        assert runner.held is not None and sim.gripper_width() > 0.05
+        assert runner._beyond_base_m(sim.arm_q(), name) <= 0
+        o = next(g for g in sim.ground_truth_objects() if g["name"] == name)
+        x, y, th = sim.base_pose()
+        assert math.hypot(o["centre"][0] - x, o["centre"][1] - y) + o["size"][0] / 2 < geometry.BASE_RADIUS_M
+        assert o["T_map_obj"][2, 2] > 0.99 and o["T_map_obj"][2, 3] > 0.9  # upright, above the tables
+    finally:
+        env.close()

@@ -62,6 +62,26 @@ READY_Q = np.array(assets.READY_Q, float)
 # runner ramps the commands, gently while it carries something held by friction only
 _FREE_ACC = (2.0, 4.0, geometry.BASE_MAX_LIN_MPS, geometry.BASE_MAX_ANG_RPS)
 _CARRY_ACC = (0.6, 1.5, 0.5, 1.0)
+# carry poses over the base: (radius from the arm mount, height above it, azimuth from the mount's
+# forward axis, on the side the object was grasped), the object behind the mount (0.12 m ahead of
+# the base's centre): 0.19-0.26 m from the centre, inside the 0.30 m footprint
+CARRY_TUCKED = ((0.25, 0.65, math.radians(180.0)), (0.20, 0.55, math.radians(165.0)),
+                (0.15, 0.55, math.radians(135.0)))
+# turns about the vertical tried for each: a round body's grasp may turn, and which turn the arm
+# reaches folded depends on the grasp (on dev pour rooms 407 and 408, of 8 turns x 4 radii x 2 heights
+# x 7 azimuths of collision-free IK, these three poses with some turn kept the arm within the footprint)
+CARRY_TURNS = tuple(math.radians(t) for t in (-135.0, -90.0, 135.0, 90.0, 180.0, -45.0, 45.0, 0.0))
+# the arm's frames whose padded positions must stay over the base while it carries and turns, and the
+# padding: about a Panda link's radius (its collision meshes are 0.12-0.13 m across)
+CARRY_FRAMES = ("panda_link3", "panda_link4", "panda_link5", "panda_link7", "panda_hand", "panda_hand_tcp")
+ARM_LINK_RADIUS_M = 0.065
+
+
+@functools.lru_cache(maxsize=1)
+def _kinematics():
+    from tamma_lerobot.robots.mobile_panda.kinematics import PandaKinematics
+
+    return PandaKinematics()
 
 
 def _near_any(pose, others, within_m: float = 0.05) -> bool:
@@ -732,24 +752,70 @@ class TaskRunner:
         """The object still sits where the grasp put it relative to the TCP (as the world can tell)."""
         return self.world.holding(name, self.held.T_tcp_obj, tol_m)
 
+    def _beyond_base_m(self, q, name: str) -> float:
+        """How far (m, horizontally) the arm at ``q`` and the object it holds reach beyond the base's
+        footprint (``geometry.BASE_RADIUS_M`` from its centre): the links' frames padded by
+        ``ARM_LINK_RADIUS_M`` and the object's footprint. At 0 or less, turning in place sweeps
+        nothing that the base's own path did not clear."""
+        kin = _kinematics()
+        T_base_arm = geometry.T_BASE_ARM
+        reach = max(float(np.hypot(*(T_base_arm @ kin.T_arm(q, f))[:2, 3])) + ARM_LINK_RADIUS_M
+                    for f in CARRY_FRAMES)
+        o = self.objects().get(name)
+        if o is not None and self.held is not None:
+            T_obj = T_base_arm @ kin.T_arm(q, "panda_hand_tcp") @ self.held.T_tcp_obj
+            reach = max(reach, float(np.hypot(*T_obj[:2, 3])) + 0.5 * float(np.hypot(*o["size"][:2])))
+        return reach - geometry.BASE_RADIUS_M
+
     def _to_carry(self, name: str) -> None:
-        """Pull the held object back toward the base, upright, its bottom 0.55 m above the arm mount
-        (0.95 m above the floor: clear of the tables and what stands on them)."""
+        """Pull the held object back over the base, upright, its bottom 0.55-0.65 m above the arm
+        mount (0.95 m or more above the floor: clear of the tables and what stands on them). Tucked
+        first: the object behind the mount (``CARRY_TUCKED``), turned about the vertical with its
+        grasp (``CARRY_TURNS``) to the first pose whose collision-free IK keeps the arm and the object
+        over the base's footprint (``_beyond_base_m`` <= 0): held out toward where it was grasped, the
+        arm reached 0.29 m beyond it, and while the base turned in place beside a table the elbow
+        struck its top and the bottle dropped (dev pour room 407). Held out only when no tucked pose
+        is plannable."""
         pl = self.planner
         q = self.robot.arm_q()
         T_arm_tcp = pl.fk(q)
         T_arm_obj = T_arm_tcp @ self.held.T_tcp_obj
         az = math.atan2(T_arm_obj[1, 3], T_arm_obj[0, 3])
+        side = 1.0 if az >= 0 else -1.0
         upright = self._has_liquid(name)
         errors = []
-        for rad, z in ((0.40, 0.55), (0.35, 0.55), (0.45, 0.50), (0.30, 0.60), (0.50, 0.45)):
+
+        def goal(rad: float, z: float, a: float, turn: float) -> np.ndarray:
             T_goal_obj = T_arm_obj.copy()
-            T_goal_obj[:3, 3] = (rad * math.cos(az), rad * math.sin(az), max(z, T_arm_obj[2, 3]))
-            T_goal = T_goal_obj @ self.held.grasp.T_obj_tcp
+            T_goal_obj[:3, :3] = rot_z(a - az + turn)[:3, :3] @ T_arm_obj[:3, :3]  # the grasp turns with it
+            T_goal_obj[:3, 3] = (rad * math.cos(a), rad * math.sin(a), max(z, T_arm_obj[2, 3]))
+            return T_goal_obj @ self.held.grasp.T_obj_tcp
+
+        goals = []
+        for rad, z, a in CARRY_TUCKED:
+            for turn in CARRY_TURNS:
+                T_goal = goal(rad, z, side * a, turn)
+                try:
+                    q_goal = pl.ik(T_goal, q_seed=q)
+                except (UnreachablePose, IKError):
+                    continue
+                if self._beyond_base_m(q_goal, name) <= 0:
+                    goals.append((T_goal, q_goal))
+                    break
+            if goals:
+                break
+        tucked = len(goals)
+        goals += [(goal(rad, z, az, 0.0), None) for rad, z in ((0.40, 0.55), (0.35, 0.55), (0.45, 0.50),
+                                                                (0.30, 0.60), (0.50, 0.45))]
+        for k, (T_goal, q_goal) in enumerate(goals):
             try:
-                traj = self._plan_to(q, T_goal, upright=upright, speed=0.15, what=name, stage="carry")
+                traj = self._plan_to(q, T_goal, q_goal=q_goal, upright=upright, speed=0.15, what=name,
+                                     stage="carry")
             except SkillFailure as err:
                 errors.append(err.reason)
+                continue
+            if k < tucked and self._beyond_base_m(traj.sample(traj.duration)[0], name) > 0:
+                errors.append("the tucked carry pose's plan reaches beyond the base")
                 continue
             self._execute(traj, allowed=(name,))
             if not self._holding(name):

@@ -64,7 +64,7 @@ _FREE_ACC = (2.0, 4.0, geometry.BASE_MAX_LIN_MPS, geometry.BASE_MAX_ANG_RPS)
 _CARRY_ACC = (0.6, 1.5, 0.5, 1.0)
 # carry poses over the base: (radius from the arm mount, height above it, azimuth from the mount's
 # forward axis, on the side the object was grasped), the object behind the mount (0.12 m ahead of
-# the base's centre): 0.19-0.26 m from the centre, inside the 0.30 m footprint
+# the base's centre): 0.09-0.13 m from the centre, well inside the 0.30 m footprint
 CARRY_TUCKED = ((0.25, 0.65, math.radians(180.0)), (0.20, 0.55, math.radians(165.0)),
                 (0.15, 0.55, math.radians(135.0)))
 # turns about the vertical tried for each: a round body's grasp may turn, and which turn the arm

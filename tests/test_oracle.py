@@ -334,7 +334,7 @@ def test_a_carried_bottle_is_tucked_over_the_base(planner):
         runner = oracle_runner(sim, planner=planner)
         runner.pick(name, "pour")
         assert runner.held is not None and sim.gripper_width() > 0.05
-        assert runner._beyond_base_m(sim.arm_q(), name) <= 0
+        assert runner._beyond_base_m(sim.arm_q(), runner.objects()[name]["size"]) <= 0
         o = next(g for g in sim.ground_truth_objects() if g["name"] == name)
         x, y, th = sim.base_pose()
         assert math.hypot(o["centre"][0] - x, o["centre"][1] - y) + o["size"][0] / 2 < geometry.BASE_RADIUS_M

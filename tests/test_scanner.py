@@ -112,7 +112,7 @@ def test_views_frame_tall_objects_on_the_far_side_of_the_table(planner):
 
     def cut_tops(aim_above):
         cut = []
-        for v in plan_views(planner, grid, target, n_views=12, n_stations=5, aim_above=aim_above):
+        for v in plan_views(planner, grid, target, n_views=12, n_stations=5, aim_above_top_m=aim_above):
             off = np.linalg.norm(v.T_map_cam[:2, 3])
             away = -v.T_map_cam[:2, 3] / off  # from the camera across the table
             for d in (0.15, 0.25):  # inside the top's far half

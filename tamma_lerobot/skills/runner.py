@@ -752,19 +752,18 @@ class TaskRunner:
         """The object still sits where the grasp put it relative to the TCP (as the world can tell)."""
         return self.world.holding(name, self.held.T_tcp_obj, tol_m)
 
-    def _beyond_base_m(self, q, name: str) -> float:
-        """How far (m, horizontally) the arm at ``q`` and the object it holds reach beyond the base's
-        footprint (``geometry.BASE_RADIUS_M`` from its centre): the links' frames padded by
-        ``ARM_LINK_RADIUS_M`` and the object's footprint. At 0 or less, turning in place sweeps
-        nothing that the base's own path did not clear."""
+    def _beyond_base_m(self, q, held_size_m=None) -> float:
+        """How far (m, horizontally) the arm at ``q`` and the object it holds (its size (x, y, z) m;
+        None: the arm alone) reach beyond the base's footprint (``geometry.BASE_RADIUS_M`` from its
+        centre): the links' frames padded by ``ARM_LINK_RADIUS_M`` and the object's footprint. At 0
+        or less, turning in place sweeps nothing that the base's own path did not clear."""
         kin = _kinematics()
         T_base_arm = geometry.T_BASE_ARM
         reach = max(float(np.hypot(*(T_base_arm @ kin.T_arm(q, f))[:2, 3])) + ARM_LINK_RADIUS_M
                     for f in CARRY_FRAMES)
-        o = self.objects().get(name)
-        if o is not None and self.held is not None:
-            T_obj = T_base_arm @ kin.T_arm(q, "panda_hand_tcp") @ self.held.T_tcp_obj
-            reach = max(reach, float(np.hypot(*T_obj[:2, 3])) + 0.5 * float(np.hypot(*o["size"][:2])))
+        if held_size_m is not None and self.held is not None:
+            T_base_obj = T_base_arm @ kin.T_arm(q, "panda_hand_tcp") @ self.held.T_tcp_obj
+            reach = max(reach, float(np.hypot(*T_base_obj[:2, 3])) + 0.5 * float(np.hypot(*held_size_m[:2])))
         return reach - geometry.BASE_RADIUS_M
 
     def _to_carry(self, name: str) -> None:
@@ -783,6 +782,7 @@ class TaskRunner:
         az = math.atan2(T_arm_obj[1, 3], T_arm_obj[0, 3])
         side = 1.0 if az >= 0 else -1.0
         upright = self._has_liquid(name)
+        size = self.objects()[name]["size"]
         errors = []
 
         def goal(rad: float, z: float, a: float, turn: float) -> np.ndarray:
@@ -799,7 +799,7 @@ class TaskRunner:
                     q_goal = pl.ik(T_goal, q_seed=q)
                 except (UnreachablePose, IKError):
                     continue
-                if self._beyond_base_m(q_goal, name) <= 0:
+                if self._beyond_base_m(q_goal, size) <= 0:
                     goals.append((T_goal, q_goal))
                     break
             if goals:
@@ -814,7 +814,7 @@ class TaskRunner:
             except SkillFailure as err:
                 errors.append(err.reason)
                 continue
-            if k < tucked and self._beyond_base_m(traj.sample(traj.duration)[0], name) > 0:
+            if k < tucked and self._beyond_base_m(traj.sample(traj.duration)[0], size) > 0:
                 errors.append("the tucked carry pose's plan reaches beyond the base")
                 continue
             self._execute(traj, allowed=(name,))

@@ -116,9 +116,9 @@ def noisy_depth(
         depth, rng, fx_px=fx, transparent_mask=None, config=replace(cfg, transparent_dropout=0.0)
     )
     if probs:
-        # a view rendered without the robot (``scan.sim_scan``) is labelled without it
-        meta = {} if isinstance(frame, dict) else (getattr(frame, "meta", None) or {})
-        seg = sim.segmentation(T, size=(depth.shape[1], depth.shape[0]), hide_robot=bool(meta.get("robot_hidden")))
+        # a posed view is labelled as it was rendered (``scan.sim_scan``'s without the robot)
+        seg = (sim.segmentation(T, size=(depth.shape[1], depth.shape[0])) if isinstance(frame, dict)
+               else sim.view_segmentation(frame))
         names = seg["label_names"]
         for n, p in probs.items():
             if n not in names or p <= 0:

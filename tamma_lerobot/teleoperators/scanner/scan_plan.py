@@ -161,9 +161,9 @@ def aim_above_m() -> float:
 
 def plan_views(planner, grid, target: ScanTarget, n_views: int = 20, n_stations: int = 5,
                heights_m=(0.30, 0.50), lateral_m=(-0.12, 0.12), forward_m: float = 0.38,
-               aim_above: float | None = None) -> list[ScanView]:
+               aim_above_top_m: float | None = None) -> list[ScanView]:
     """About ``n_views`` views of ``target``: ``n_stations`` stations x (heights x lateral offsets),
-    each aimed ``aim_above`` (m; default :func:`aim_above_m`) over the target's top and solved by
+    each aimed ``aim_above_top_m`` (default :func:`aim_above_m`) over the target's top and solved by
     collision-free IK; views the arm cannot reach are dropped."""
     stations = find_stations(grid, target, n_stations)
     # every station gets its share: n_views // stations each, one more for the first n_views % stations
@@ -171,7 +171,7 @@ def plan_views(planner, grid, target: ScanTarget, n_views: int = 20, n_stations:
     share, extra = divmod(max(1, n_views), len(stations))
     offsets_all = [(h, lat) for h in heights_m for lat in lateral_m]
     T_hand_tcp = _T_hand_tcp()
-    aim = np.array([target.x, target.y, target.z + (aim_above_m() if aim_above is None else aim_above)])
+    aim = np.array([target.x, target.y, target.z + (aim_above_m() if aim_above_top_m is None else aim_above_top_m)])
     views: list[ScanView] = []
     for si, base in enumerate(stations):
         set_station_scene(planner, grid, target, base)

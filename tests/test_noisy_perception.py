@@ -188,6 +188,53 @@ def test_fragments_of_one_object_merge_and_neighbours_do_not():
     assert not _inside_small(_track(block), _track(front))
 
 
+def test_a_containers_walls_seen_apart_in_every_view_join_and_two_touching_cups_do_not():
+    """Every view that saw both saw a basket's near wall (with the floor's edge behind it: a filled
+    strip, not a thin wall) and its far wall with the sides apart, the inside between them unseen
+    (dev tidy-up room 501): the rims are level and nothing stands in the middle of the two, so they
+    are one basket. Two cups of one colour and height that touch show their walls where they meet."""
+    near = _box(0, -0.075, 0.30, 0.07, 0.12, seed=20)
+    far = np.concatenate([_box(0, 0.10, 0.30, 0.01, 0.12, seed=21), _box(-0.145, 0.0325, 0.01, 0.145, 0.12, seed=22),
+                          _box(0.145, 0.0325, 0.01, 0.145, 0.12, seed=23)])
+    assert _inside_small(_track(near), _track(far)) and _inside_small(_track(far), _track(near))
+    assert not _inside_small(_track(near, rgb=(30, 30, 200)), _track(far))  # another colour: two objects
+    low = far.copy()
+    low[:, 2] = 0.75 + (low[:, 2] - 0.75) * 0.5  # a 6 cm tray behind a 12 cm wall: rims not level
+    assert not _inside_small(_track(near), _track(low))
+    cup_a = _arc(-0.036, 0, 0.035, 0, 2 * math.pi, n=800, seed=24)
+    cup_b = _arc(0.036, 0, 0.035, 0, 2 * math.pi, n=800, seed=25)
+    assert not _inside_small(_track(cup_a), _track(cup_b)) and not _inside_small(_track(cup_b), _track(cup_a))
+
+
+def _inst(points, colour="white", support=0.75, subscene="table_1"):
+    from tamma_lerobot.perception.semantics import ObjectInstance
+
+    p = np.asarray(points, float)
+    lo, hi = p.min(0), p.max(0)
+    return ObjectInstance(-1, "basket", colour, (lo + hi) / 2, p, hi - lo, subscene, 3, {}, support_height=support)
+
+
+def test_a_floating_piece_joins_the_level_instance_in_front_of_it():
+    """A basket seen from beyond it in the views that saw its far wall: only that wall's top 3 cm
+    over the near wall (dev tidy-up room 503). It floats 8 cm above the table, so it is the top of
+    the instance of its colour whose rim is level with it."""
+    from tamma_lerobot.perception.semantics import FLOAT_M, _floating_pair
+
+    wall = _box(0, -0.10, 0.30, 0.01, 0.11, seed=30)
+    rim = _box(0, 0.11, 0.30, 0.01, 0.03, z0=0.83, seed=31)
+    cube = _box(0.3, 0.0, 0.05, 0.05, 0.05, seed=32)
+    assert np.percentile(rim[:, 2], 2) - 0.75 > FLOAT_M
+    assert _floating_pair([_inst(wall), _inst(cube), _inst(rim)]) == (0, 2)
+    # of another colour, or level with nothing, or too far to be one container with it: left alone
+    assert _floating_pair([_inst(wall), _inst(rim, colour="grey")]) is None
+    high = _box(0, 0.11, 0.30, 0.01, 0.03, z0=0.88, seed=33)
+    assert _floating_pair([_inst(wall), _inst(high)]) is None
+    away = _box(0, 0.40, 0.30, 0.01, 0.03, z0=0.83, seed=34)
+    assert _floating_pair([_inst(wall), _inst(away)]) is None
+    # standing things are no pieces
+    assert _floating_pair([_inst(wall), _inst(_box(0, 0.11, 0.30, 0.01, 0.11, seed=35))]) is None
+
+
 def test_a_cup_seen_from_one_side_is_scored_on_its_fitted_circle():
     arc = _arc(0.3, -0.2, 0.036, -2.2, -0.9)  # 75 deg of its wall: a thin crescent in xy
     f = shape_features(arc, 0.75)

@@ -562,3 +562,72 @@ def test_a_block_with_a_sparsely_seen_top_is_solid_and_a_cup_with_a_hidden_insid
     assert f["hollow"] < 0.1, f
     cup = _cylinder(0.036, 0.09, True, n=400, rng=rng)
     assert shape_features(cup, 0.75)["hollow_circle"] > 0.8
+
+
+def _cast_boxes(T_map_cam, intr, boxes):
+    """A depth (z) and colour image of axis-aligned boxes ``[(lo, hi, rgb), ...]`` seen by a pinhole
+    camera (OpenCV axes), by slab intersection: the analytic truth a segmenter test needs."""
+    W, H = int(intr.width), int(intr.height)
+    u, v = np.meshgrid(np.arange(W) + 0.0, np.arange(H) + 0.0)
+    d_cam = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], -1)
+    R, o = T_map_cam[:3, :3], T_map_cam[:3, 3]
+    d = d_cam @ R.T  # map-frame ray per pixel, scaled so that t is the z-depth
+    t_best = np.full((H, W), np.inf)
+    rgb = np.zeros((H, W, 3), np.uint8)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for lo, hi, colour in boxes:
+            t0 = (np.asarray(lo) - o) / d
+            t1 = (np.asarray(hi) - o) / d
+            tn = np.nanmax(np.minimum(t0, t1), -1)
+            tf = np.nanmin(np.maximum(t0, t1), -1)
+            hit = (tn <= tf) & (tn > 0) & (tn < t_best)
+            t_best[hit] = tn[hit]
+            rgb[hit] = colour
+    depth = np.where(np.isfinite(t_best), t_best, 0.0).astype(np.float32)
+    return rgb, depth
+
+
+def test_an_object_on_table_the_view_does_not_show_is_kept_and_a_chair_back_beside_it_is_not():
+    """A view from the table's near edge: the image's lower edge cuts the table in front of a
+    basket-sized block, and the block hides the table behind it, so almost none of the block stands
+    over the table that the view shows (dev tidy-up room 503). The table beneath it is hidden from
+    the view, so the block is an object on it; a chair's back beside the table, seen with the
+    table's height at its own surface, is not."""
+    from tamma_lerobot.geometry.pointcloud import PinholeIntrinsics
+    from tamma_lerobot.perception.segmentation.classical import largest_footprint_m
+    from tamma_lerobot.perception.views import RGBDView
+    from tamma_lerobot.robots.mobile_panda.wrist_camera import look_at
+
+    intr = PinholeIntrinsics.from_fovy(42.6, 320, 240)
+    top = 0.75
+    table = ((0.0, 0.0, top - 0.04), (1.2, 0.7, top), (150, 110, 70))
+    floor = ((-3.0, -3.0, -0.02), (3.0, 3.0, 0.0), (90, 90, 90))
+    block = ((0.05, 0.03, top), (0.33, 0.25, top + 0.11), (235, 235, 235))
+    chair = ((1.40, 0.25, 0.45), (1.44, 0.55, 0.92), (40, 40, 160))  # 20 cm off the table's edge
+    T = look_at((0.19, -0.07, top + 0.28), (0.6, 0.35, top + 0.105))
+    rgb, depth = _cast_boxes(T, intr, [table, floor, block, chair])
+    view = RGBDView(rgb, depth, T, intr, "table_0")
+    from tamma_lerobot.perception.segmentation.classical import lift_view
+
+    pts, valid = lift_view(view)
+
+    def on(box):
+        (lo, hi, _) = box
+        m = valid & np.all((pts >= np.asarray(lo) - 1e-4) & (pts <= np.asarray(hi) + 1e-4), -1)
+        return m & (pts[..., 2] > top + 0.004)
+
+    block_px, chair_px = on(block), on(chair)
+    assert block_px.sum() > 3000 and chair_px.sum() > 50, (block_px.sum(), chair_px.sum())
+
+    def best_iou(res, g):
+        return max(((m.mask & g).sum() / (m.mask | g).sum() for m in res.masks), default=0.0)
+
+    with_hidden = ClassicalSegmenter().segment(view)
+    without = ClassicalSegmenter(hidden_support_m=0.0).segment(view)
+    assert ClassicalSegmenter().hidden_support_m == largest_footprint_m() == pytest.approx(0.30)
+    # only the table's far part is seen: the block's points stand beyond that footprint
+    assert best_iou(without, block_px) < 0.3, best_iou(without, block_px)
+    assert best_iou(with_hidden, block_px) > 0.9, best_iou(with_hidden, block_px)
+    # the chair's back above the table's height: its foot at that height is its own surface, seen
+    for res in (with_hidden, without):
+        assert not any((m.mask & chair_px).sum() > 0.2 * m.mask.sum() for m in res.masks)

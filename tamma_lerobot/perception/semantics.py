@@ -332,6 +332,8 @@ def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union
             small_xy = small.centres()[:, :2].astype(np.float32)
             if max(footprint_fill(small_xy), footprint_fill(big_xy)) < max_wall_fill:
                 return True
+            if _walls_around_nothing(small.centres(), big.centres(), level_m=join_m):
+                return True
     if (c[:2] < big.lo[:2] - margin_m).any() or (c[:2] > big.hi[:2] + margin_m).any():
         return False
     if union <= max_union_m:
@@ -492,6 +494,7 @@ def fuse_views(
     built = _join_arcs(built, views, segmentations, shape_category, geometry_weight, aim_pts, assign)
     built = _join_copies(built, station_spread_m, views, segmentations, shape_category, geometry_weight,
                          aim_pts, assign)
+    built = _join_floating(built, views, segmentations, shape_category, geometry_weight, aim_pts, assign)
     # seen in too few views: kept apart as tentative, unless it is a second copy of a confirmed
     # instance that one view's depth noise shifted: most of its points on it, or its centre within
     # its footprint (no two objects stand inside each other; in a basket, bowl or on a plate only
@@ -662,6 +665,36 @@ def _build_instance(
     )
 
 
+def _walls_around_nothing(a: np.ndarray, b: np.ndarray, level_m: float, core: float = 1.0 / 3.0,
+                         max_core_share: float = 0.01) -> bool:
+    """Whether two touching pieces (map-frame points (N, 3), (M, 3)) are the near and far walls of
+    one open container: their rims level (top heights within ``level_m``) and nothing standing in
+    the middle of their union (at most ``max_core_share`` of the points above a third of the union's
+    height lie in the central ``core`` x ``core`` of its minimum-area rectangle). A view that sees a
+    basket's or pot's near wall and the far wall's inner face above it, but not its inside (below
+    the near rim, or its floor within the support plane's inlier band), has two masks there, so
+    every view that saw both saw them apart (dev tidy-up rooms 501 and 503: a basket and a pot as
+    two pieces each, the rims level within 3 mm, no point in the union's middle third). Two objects
+    that touch show their own bodies where they meet, in the middle of their union."""
+    import cv2
+
+    if len(a) < 5 or len(b) < 5:
+        return False
+    top_a, top_b = np.percentile(a[:, 2], 98), np.percentile(b[:, 2], 98)
+    if abs(top_a - top_b) > level_m:
+        return False
+    p = np.concatenate([a, b])
+    z0 = float(np.percentile(p[:, 2], 1))
+    up = p[p[:, 2] > z0 + (max(top_a, top_b) - z0) / 3.0]
+    (cx, cy), (w, h), ang = cv2.minAreaRect(p[:, :2].astype(np.float32))
+    t = math.radians(ang)
+    d = up[:, :2] - (cx, cy)
+    u = d[:, 0] * math.cos(t) + d[:, 1] * math.sin(t)
+    v = -d[:, 0] * math.sin(t) + d[:, 1] * math.cos(t)
+    in_core = (np.abs(u) < core * w / 2) & (np.abs(v) < core * h / 2)
+    return float(in_core.sum()) <= max_core_share * len(p)
+
+
 def _join_pair(built, a, b, views, segs, shape_category, geometry_weight, aim_pts, assign) -> None:
     """Merge ``built[b]``'s track into ``built[a]``'s, rebuild ``a``'s instance from it (keeping the old
     one where the rebuild yields none) and drop ``b``."""
@@ -753,6 +786,55 @@ def _join_copies(built, spread_m, views, segs, shape_category, geometry_weight, 
         if best is None:
             return built
         _join_pair(built, best[1], best[2], views, segs, shape_category, geometry_weight, aim_pts, assign)
+
+
+#: a piece whose lowest point is this far above its support floats: every view that saw it saw
+#: only its top, over something in front of it (the segmenter keeps points from 3 mm above a
+#: plane, and an object standing on it shows points within its ~1 cm inlier band)
+FLOAT_M = 0.02
+
+
+def _floating_pair(insts: list, level_m: float = 0.015, max_container_m: float = 0.35,
+                   max_container_width_m: float = 0.25) -> tuple[int, int] | None:
+    """A floating piece and the instance it belongs to, as indices ``(whole, piece)`` into
+    ``insts``, or None. A confirmed instance whose lowest point lies more than :data:`FLOAT_M` above
+    its support, in every view that saw it, is the top of something whose lower part those views
+    did not see (the far wall's rim of a basket, seen over its near wall from beyond the basket: dev
+    tidy-up room 503, 3.4 cm of a wall 7.7 cm above the table). Nothing stands in the air, so it
+    belongs to the nearest instance of its colour on its table that stands on the support, whose
+    top is level with its top (within ``level_m``), and together they are no bigger than the
+    largest container."""
+    import cv2
+
+    def bottom_gap(inst) -> float:
+        if inst.support_height is None or len(inst.points) < 5:
+            return 0.0
+        return float(np.percentile(inst.points[:, 2], 2) - inst.support_height)
+
+    best = None
+    for b, ib in enumerate(insts):
+        if bottom_gap(ib) <= FLOAT_M:
+            continue
+        top_b = float(np.percentile(ib.points[:, 2], 98))
+        for a, ia in enumerate(insts):
+            if a == b or (ia.colour, ia.subscene) != (ib.colour, ib.subscene) or bottom_gap(ia) > FLOAT_M:
+                continue
+            if abs(float(np.percentile(ia.points[:, 2], 98)) - top_b) > level_m:
+                continue
+            _, (w, h), _ = cv2.minAreaRect(np.concatenate([ia.points, ib.points])[:, :2].astype(np.float32))
+            if max(w, h) > max_container_m or min(w, h) > max_container_width_m:
+                continue
+            d = math.dist(ia.centre[:2], ib.centre[:2])
+            if best is None or d < best[0]:
+                best = (d, a, b)
+    return None if best is None else (best[1], best[2])
+
+
+def _join_floating(built, views, segs, shape_category, geometry_weight, aim_pts, assign) -> list:
+    """Join every floating piece to its instance (:func:`_floating_pair`), one pair at a time."""
+    while (pair := _floating_pair([inst for inst, _ in built])) is not None:
+        _join_pair(built, pair[0], pair[1], views, segs, shape_category, geometry_weight, aim_pts, assign)
+    return built
 
 
 def build_semantics(views, segmenter=None, completer=None, base_sigma=None, **fuse_kwargs) -> SceneSemantics:

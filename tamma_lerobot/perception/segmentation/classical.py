@@ -33,6 +33,7 @@ dev rooms, not learned by a network.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -622,6 +623,44 @@ def find_support_planes(
     return planes, inlier_masks
 
 
+@functools.lru_cache(maxsize=1)
+def largest_footprint_m() -> float:
+    """The longest footprint of the category templates (``objects.family_templates``: the basket's
+    0.30 m): as much table as one object can hide beneath itself."""
+    from tamma_lerobot.objects.family_templates import TRAIN_MEANS, fit_template
+
+    return float(max(max(fit_template(c).size[:2]) for c in TRAIN_MEANS))
+
+
+def support_hidden(view, depth: np.ndarray, pts: np.ndarray, plane, occluded_m: float = 0.02) -> np.ndarray:
+    """Whether the support plane beneath each map-frame point (N, 3) is hidden from ``view``: the
+    point's foot on the plane projects outside the image, or onto a pixel whose depth is at least
+    ``occluded_m`` nearer than the foot (something in front of it). An object at the near edge of
+    what a view shows of its table (the image's lower edge cuts the table in front of it, and the
+    object itself hides the table behind it) stands on table that the view does not see: dev
+    tidy-up room 503, a basket 0.24 m from the camera with 0.5 % of its points over the table the
+    view saw. Where the view sees past the point to something else at the foot (the floor beside a
+    table, a chair's back standing at it), the foot is visible and the point is not on the table."""
+    intr = view.intrinsics
+    H, W = int(intr.height), int(intr.width)
+    foot = np.c_[pts[:, :2], plane.height_at(pts[:, :2])]
+    T = np.linalg.inv(np.asarray(view.T_map_cam, np.float64))
+    pc = foot @ T[:3, :3].T + T[:3, 3]
+    z = pc[:, 2]
+    hidden = np.zeros(len(pts), bool)
+    front = z > 1e-6
+    u = np.full(len(pts), -1.0)
+    v = np.full(len(pts), -1.0)
+    u[front] = intr.fx * pc[front, 0] / z[front] + intr.cx
+    v[front] = intr.fy * pc[front, 1] / z[front] + intr.cy
+    inside = front & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+    hidden[front & ~inside] = True
+    iu, iv = np.round(u[inside]).astype(np.int64), np.round(v[inside]).astype(np.int64)
+    d = depth[iv, iu]
+    hidden[np.flatnonzero(inside)] = (d > 0) & (d < z[inside] - occluded_m)
+    return hidden
+
+
 def _grow_polygon(poly: np.ndarray, d: float) -> np.ndarray:
     """A convex polygon (K, 2) grown outwards by ``d`` (its vertices pushed away from the centroid)."""
     c = poly.mean(0)
@@ -660,7 +699,10 @@ class ClassicalSegmenter(Segmenter):
     depth), ``min_pixels`` (smaller clusters are dropped; scaled to the image area of 320 x 240),
     ``max_extent_m`` (wider clusters are furniture, not objects). ``depth_holes``: also return
     objects that the depth camera does not see (glass, polished metal: :func:`depth_hole_objects`),
-    their masks flagged ``meta["depth_hole"]`` and without depth until a completer fills them."""
+    their masks flagged ``meta["depth_hole"]`` and without depth until a completer fills them.
+    ``hidden_support_m``: how far beyond the table the view shows a point above it may stand on it
+    where the table beneath it is hidden from the view (:func:`support_hidden`; default
+    :func:`largest_footprint_m`, 0 turns it off)."""
 
     name = "classical"
     shape_category = True
@@ -678,6 +720,7 @@ class ClassicalSegmenter(Segmenter):
         plane_inlier_m: float = 0.006,
         min_plane_pixels: int = 500,
         depth_holes: bool = True,
+        hidden_support_m: float | None = None,
     ):
         self.min_height_m = min_height_m
         self.max_height_m = max_height_m
@@ -690,6 +733,7 @@ class ClassicalSegmenter(Segmenter):
         self.plane_inlier_m = plane_inlier_m
         self.min_plane_pixels = min_plane_pixels
         self.depth_holes = depth_holes
+        self.hidden_support_m = largest_footprint_m() if hidden_support_m is None else float(hidden_support_m)
 
     def segment(self, view) -> ViewSegmentation:
         t0 = time.perf_counter()
@@ -742,6 +786,13 @@ class ClassicalSegmenter(Segmenter):
                 else _inside_convex(pl.hull_xy, pts)
             )
             idx = np.flatnonzero(ok.ravel())[inside]
+            if self.hidden_support_m > 0 and not inside.all():
+                # beyond the table this view shows: still on it where the table beneath is hidden
+                rest = np.flatnonzero(ok.ravel())[~inside]
+                near = _inside_convex(_grow_polygon(pl.hull_xy, self.hidden_support_m), P.reshape(-1, 3)[rest][:, :2])
+                rest = rest[near]
+                if len(rest):
+                    idx = np.concatenate([idx, rest[support_hidden(view, depth, P.reshape(-1, 3)[rest], pl)]])
             best_h.ravel()[idx] = hh.ravel()[idx]
             best_p.ravel()[idx] = k
         obj = best_p >= 0

@@ -38,7 +38,7 @@ from .errors import NotInScan, TaskAborted
 from .world import WorldModel, template_spec
 
 logger = logging.getLogger(__name__)
-SEMANTICS_VERSION = 19  # bump when segmentation or fusion changes: cached semantics are rebuilt
+SEMANTICS_VERSION = 20  # bump when segmentation or fusion changes: cached semantics are rebuilt
 
 
 # A walled container's template fit either locks (score >= 0.94 and <= 0.8 cm from the truth over

@@ -324,6 +324,57 @@ def test_every_category_has_a_feasible_grasp(planner):
     assert len(G.grasps("cube", SIZES["cube"])) == 4  # top-down, four yaws
 
 
+def test_a_ranked_grasp_is_one_the_arm_can_lift(planner):
+    """At the edge of the arm's reach a toy car's top grasp has IK and a straight approach, and its
+    straight lift runs into a joint limit (dev tidy-up room 501: joint 4 jumped at the end of the
+    lift, the hand 0.71 m out): ranking with the approach checked keeps only grasps that lift, so the
+    runner looks for a nearer base pose instead of grasping what it cannot raise."""
+    top = 0.85 - geometry.BASE_HEIGHT_M  # a 0.85 m table
+    planner.add_box("table", (0.9, 2.0, 0.04), pose(0.85, 0.0, top - 0.02, np.eye(3)))
+    size = (0.096, 0.064, 0.051)
+    for r, liftable in ((0.60, True), (0.65, False)):
+        T_arm_obj = pose(r, 0.0, top, np.eye(3))
+        G.add_object(planner, "obj", "toy", size, T_arm_obj)
+        cands = G.grasps("toy", size)
+        ranked = G.rank_grasps(planner, cands, T_arm_obj, object_name="obj", check_approach=True)
+        if liftable:
+            assert ranked
+            for rg in ranked:
+                planner.finger_width_m = rg.grasp.width_m
+                with planner.allowing("obj"):
+                    planner.plan_cartesian(rg.q_grasp, rg.grasp.poses(T_arm_obj)["lift"], escape_start=True)
+        else:
+            assert ranked == [], [rg.grasp.name for rg in ranked]
+            reached = G.rank_grasps(planner, cands, T_arm_obj, object_name="obj")  # IK alone: reachable
+            assert reached
+            planner.finger_width_m = reached[0].grasp.width_m
+            with planner.allowing("obj"), pytest.raises(PlanningFailed):
+                planner.plan_cartesian(reached[0].q_grasp, reached[0].grasp.poses(T_arm_obj)["lift"], escape_start=True)
+        planner.remove("obj")
+
+
+def test_a_block_is_grasped_with_the_hand_open_wide_where_the_fingers_are_free(planner):
+    """A block's top grasp opens to the hand's widest where that is collision-free (the perceived
+    width and pose carry errors: dev tidy-up room 500, a finger came down on a block whose grasp
+    opened 11 mm wider than its estimated width), and to its own opening between close neighbours."""
+    planner.add_box("table", (0.6, 1.0, 0.04), pose(0.6, 0.0, TABLE_Z - 0.02, np.eye(3)))
+    T_arm_obj = pose(0.5, 0.0, TABLE_Z, np.eye(3))
+    size = (0.05, 0.05, 0.05)
+    G.add_object(planner, "obj", "cube", size, T_arm_obj)
+    cands = G.grasps("cube", size)
+    assert all(g.wide_first and g.width_m < geometry.GRIPPER_MAX_WIDTH_M for g in cands)
+    free = G.rank_grasps(planner, cands, T_arm_obj, object_name="obj", check_approach=True)
+    assert len(free) == 4 and all(r.grasp.width_m == geometry.GRIPPER_MAX_WIDTH_M for r in free)
+    # walls 4 cm from the block's faces on every side: room for the fingers at 70 mm, not at 80 mm
+    for k, (dx, dy) in enumerate(((1, 0), (-1, 0), (0, 1), (0, -1))):
+        planner.add_box(f"wall{k}", (0.03, 0.2, 0.06) if dx else (0.2, 0.03, 0.06),
+                        pose(0.5 + dx * 0.08, dy * 0.08, TABLE_Z + 0.03, np.eye(3)))
+    boxed = G.rank_grasps(planner, cands, T_arm_obj, object_name="obj", check_approach=True)
+    assert len(boxed) == 4 and all(r.grasp.width_m == pytest.approx(0.07) for r in boxed)
+    # the other categories' grasps keep their openings (a rim or a handle is not the whole object)
+    assert not any(g.wide_first for c in ("cup", "mug", "bottle", "plate", "pot") for g in G.grasps(c, SIZES[c]))
+
+
 def test_place_and_pour_primitives():
     T = G.place_on_top((0.05, 0.05, 0.05), yaw=0.3)
     np.testing.assert_allclose(T[:3, 3], [0, 0, 0.052])

@@ -20,6 +20,7 @@ that and the grasp into TCP poses, ``pour_poses`` tilts a held container about i
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -50,6 +51,9 @@ class Grasp:
     object_width_m: float
     pregrasp_m: float = 0.08
     lift_m: float = 0.10
+    #: open as wide as the hand goes where that is collision-free (``rank_grasps``): a grasp across a
+    #: block closes on the whole object, whose estimated width and pose carry the perception's errors
+    wide_first: bool = False
 
     @property
     def approach_obj(self) -> np.ndarray:
@@ -151,7 +155,8 @@ def _across_box(name: str, sx: float, sy: float, z: float, yaws_per_axis: int = 
             continue
         for k in range(yaws_per_axis):
             yaw = base_yaw + math.pi * k
-            out.append(Grasp(f"{name}/yaw={math.degrees(yaw):.0f}", top_down([0.0, 0.0, _tip_z(z)], yaw), w, width))
+            out.append(Grasp(f"{name}/yaw={math.degrees(yaw):.0f}", top_down([0.0, 0.0, _tip_z(z)], yaw), w, width,
+                             wide_first=True))
     return out
 
 
@@ -292,7 +297,9 @@ def rank_grasps(planner, candidates: Iterable[Grasp], T_arm_obj: np.ndarray, q_s
                 check_approach: bool = False) -> list[RankedGrasp]:
     """IK-feasible candidates, cheapest first. The pre-grasp must be collision-free with everything
     (the object too, when it is in the scene as ``object_name``); at the grasp the hand may touch
-    the object. ``check_approach`` also plans the straight approach line. Stops after
+    the object. ``check_approach`` also plans the straight approach line and the straight lift from
+    the grasp (the hand may touch the object on both). A ``wide_first`` candidate is tried with the
+    hand open to its widest first, at its own opening only where that is not free. Stops after
     ``max_results`` feasible ones (tried in a reach-friendly order)."""
     from tamma_lerobot.planning.arm import PlanningFailed, UnreachablePose
     from tamma_lerobot.robots.mobile_panda.assets import READY_Q
@@ -308,23 +315,34 @@ def rank_grasps(planner, candidates: Iterable[Grasp], T_arm_obj: np.ndarray, q_s
     width0 = planner.finger_width_m
     out: list[RankedGrasp] = []
     try:
-        for g in order:
-            planner.finger_width_m = g.width_m
-            poses = g.poses(T_arm_obj)
-            try:
-                with touching():
-                    q_g = planner.ik(poses["grasp"], q_seed=q_seed)
-                try:  # close to the grasp solution first, so that the approach is a short straight move
-                    q_p = planner.ik(poses["pregrasp"], q_seed=q_g, restarts=0)
-                except UnreachablePose:
-                    q_p = planner.ik(poses["pregrasp"], q_seed=q_g)
-                if check_approach:
+        for g0 in order:
+            poses = g0.poses(T_arm_obj)
+            # a block is taken with the hand open wide where the fingers are free there (dev tidy-up
+            # room 500: a 46 x 59 mm block estimated ~50 mm across, opened to 70 mm, its grasp 7 mm
+            # off after the look: a finger came down on it); else at the candidate's own opening
+            widths = (MAX_WIDTH_M, g0.width_m) if g0.wide_first and g0.width_m < MAX_WIDTH_M else (g0.width_m,)
+            for width in widths:
+                g = dataclasses.replace(g0, width_m=width) if width != g0.width_m else g0
+                planner.finger_width_m = width
+                try:
                     with touching():
-                        planner.plan_cartesian(q_p, poses["grasp"])
-            except (UnreachablePose, PlanningFailed):
-                continue
-            cost = float(np.linalg.norm(q_g - q_seed) + np.linalg.norm(q_p - q_g))
-            out.append(RankedGrasp(g, poses["grasp"], q_g, q_p, cost))
+                        q_g = planner.ik(poses["grasp"], q_seed=q_seed)
+                    try:  # close to the grasp solution first, so that the approach is a short straight move
+                        q_p = planner.ik(poses["pregrasp"], q_seed=q_g, restarts=0)
+                    except UnreachablePose:
+                        q_p = planner.ik(poses["pregrasp"], q_seed=q_g)
+                    if check_approach:
+                        with touching():
+                            planner.plan_cartesian(q_p, poses["grasp"])
+                            # and the lift after it: at the edge of the arm's reach a grasp can be
+                            # reached whose straight lift runs into a joint limit (dev tidy-up room
+                            # 501: joint 4 jumped at the end of a car's lift, 0.71 m out from the base)
+                            planner.plan_cartesian(q_g, poses["lift"], escape_start=True)
+                except (UnreachablePose, PlanningFailed):
+                    continue
+                cost = float(np.linalg.norm(q_g - q_seed) + np.linalg.norm(q_p - q_g))
+                out.append(RankedGrasp(g, poses["grasp"], q_g, q_p, cost))
+                break
             if max_results is not None and len(out) >= max_results:
                 break
     finally:

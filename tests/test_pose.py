@@ -121,6 +121,22 @@ def test_icp_recovers_a_known_pose_and_scale(cat, yaw, scale, az_rel):
     assert abs(est.T_map_obj[2, 3] - T[2, 3]) < 0.002  # the bottom stands on the plane
 
 
+def test_a_toy_takes_its_seen_height_not_the_stand_in_template_s():
+    """The toy template is a stand-in (a box of the kinds' mean extents, 10 cm tall): a low toy car
+    fitted to it came out 8.9 cm tall for 5.5 cm (dev tidy-up room 504), and the car's template,
+    scaled by all three extents, too wide for the hand. Its height is the seen top above the support."""
+    rng = np.random.default_rng(11)
+    pts, cam, T, _, size = _partial_view("toy", 0.3, (1.1, 0.58), 1.2, rng)  # 9.6 x 6.0 x 5.3 cm
+    assert size[2] == pytest.approx(0.053, abs=0.003)
+    est = estimate_pose(pts, "toy", viewpoint=cam)
+    assert abs(est.size[2] - size[2]) < 0.004, (est.size, size)
+    assert est.scale[2] == pytest.approx(est.size[2] / get_template("toy").size[2])
+    assert np.abs(np.asarray(est.size[:2]) - size[:2]).max() < 0.01
+    # a category whose template is its own shape keeps the fitted height
+    cube = estimate_pose(_partial_view("cube", 0.4, (1.0, 1.0), 2.4, rng)[0], "cube", viewpoint=cam)
+    assert cube.size[2] == pytest.approx(cube.scale[2] * get_template("cube").size[2])
+
+
 def test_table_normal_and_plane_options():
     rng = np.random.default_rng(3)
     pts, cam, _, centre, _ = _partial_view("cube", 0.3, (1.0, 1.0), 1.5, rng)

@@ -40,6 +40,7 @@ module runs standalone.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -49,7 +50,7 @@ import numpy as np
 from tamma_lerobot.geometry import planes
 from tamma_lerobot.geometry.transforms import pose, rot_z
 from tamma_lerobot.geometry.pointcloud import PinholeIntrinsics
-from tamma_lerobot.perception.templates import Symmetry, Template, get_template
+from tamma_lerobot.perception.templates import GENERIC, Symmetry, Template, get_template
 
 
 class PoseError(ValueError):
@@ -781,7 +782,16 @@ def estimate_pose(
         obj = obj[labels == k]
     if len(obj) < min_points:
         raise PoseError(f"too few points in the object cluster: {len(obj)} (need {min_points})")
-    return _fit(obj, tpl, plane, viewpoint, fs, n_yaw_starts, estimate_size, max_points, seed)
+    est = _fit(obj, tpl, plane, viewpoint, fs, n_yaw_starts, estimate_size, max_points, seed)
+    if estimate_size and category in GENERIC:
+        # a stand-in template's proportions are not the object's, and its scale's prior pulls the
+        # height toward the stand-in's (a 5.5 cm toy car fitted 8.9 cm tall to the 10 cm toy box: dev
+        # tidy-up room 504, and the car's template, scaled by all three, came out too wide for the
+        # hand); the seen top above the support is the height
+        top = float(np.percentile(obj @ plane[:3] + plane[3], 99.5))
+        est = dataclasses.replace(est, size=(est.size[0], est.size[1], top),
+                                  scale=(est.scale[0], est.scale[1], top / tpl.size[2]))
+    return est
 
 
 __all__ = [

@@ -268,3 +268,20 @@ def test_a_retry_after_an_empty_grasp_tries_another_grasp_family_first():
     assert order == sides[:2] + rims[1:3]
     assert [r.grasp.name for r in retry_order(ranked[:3], [rims[0]])] == rims[1:3]
     assert [r.grasp.name for r in retry_order(ranked, [])] == rims[:3] + sides[:2]
+
+
+def test_an_object_no_grasp_fits_ends_the_task_saying_so_before_the_robot_moves():
+    """A block estimated wider than the hand can take (dev tidy-up room 504: a toy car's template
+    came out 76 mm across, over the 75 mm a grasp allows) ends the pick with a sentence naming its
+    size and the hand's opening, not "no grasp from any base pose", and the base never moves."""
+    from tamma_lerobot.policies.tamma.world import perceived_runner
+
+    model = hand_built_world()
+    T = model.objects["red_cube"]["T_map_obj"]
+    model.objects["red_cube"].update(size=(0.09, 0.09, 0.05), centre=(T @ np.r_[0.0, 0.0, 0.025, 1.0])[:3])
+    robot = FakeMobilePanda(lambda: model.objects)
+    runner = perceived_runner(robot, model, grasp_retries=1, look=False)
+    res = runner.run({"kind": "pick_place", "object": "red_cube", "target": "plate"})
+    assert not res["success"] and res["stage"] == "grasp_plan", res
+    assert "no grasp fits it: a cube estimated 90 x 90 x 50 mm, and the hand opens 80 mm" in res["message"], res["message"]
+    assert robot.odometry_m == 0.0

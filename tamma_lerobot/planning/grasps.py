@@ -101,9 +101,13 @@ def side(p, azimuth: float, pitch: float = 0.0) -> np.ndarray:
     return _frame(p, a, [-s, c, 0.0])
 
 
+#: a part wider than the hand's opening less this is not taken (the fingers need room to come down)
+OPENING_CLEARANCE_M = 0.005
+
+
 def _opening(part_width: float) -> float | None:
     """Opening for a part ``part_width`` wide, None when the hand cannot take it."""
-    if part_width > MAX_WIDTH_M - 0.005:
+    if part_width > MAX_WIDTH_M - OPENING_CLEARANCE_M:
         return None
     return min(part_width + WIDTH_MARGIN_M, MAX_WIDTH_M)
 

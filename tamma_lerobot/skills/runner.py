@@ -639,6 +639,13 @@ class TaskRunner:
         if name not in objs:
             raise SkillFailure("pick", name, f"no such object (have {sorted(objs)})")
         o = objs[name]
+        if not self._grasp_candidates(o, purpose):
+            # no primitive of its category fits the hand (the query let it through on its fused
+            # footprint less the fusion's slack): say so, not "from no base pose"
+            dims = " x ".join(f"{1000 * float(v):.0f}" for v in o["size"])
+            raise SkillFailure("grasp_plan", name, f"no grasp fits it: a {o['category']} estimated {dims} mm, and "
+                                                   f"the hand opens {1000 * geometry.GRIPPER_MAX_WIDTH_M:.0f} mm "
+                                                   f"(a grasp keeps {1000 * G.OPENING_CLEARANCE_M:.0f} mm of it free)")
         self._home(name)
         solve = lambda p, n: self._rank(name, p, n, purpose)  # noqa: E731
         ranked = self._reach(o["centre"], solve, self.max_grasps, name, "grasp_plan",

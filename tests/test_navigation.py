@@ -263,6 +263,34 @@ def test_paths_stay_out_of_obstacles_also_when_simplified():
     assert np.median(clear[far[:, 0], far[:, 1]]) > np.median(clear[near[:, 0], near[:, 1]]) + 0.1
 
 
+def test_simplified_paths_keep_a_margin_where_the_grid_path_had_it():
+    """Shortcuts that hug the inflated obstacles leave no room for the base's localisation error
+    (dev pour room 408: a box touched while carrying). With ``margin_m`` a shortcut keeps the radius
+    plus the margin from every obstacle, or the grid path's own clearance where that is less (a
+    doorway narrower than the margin is still passed)."""
+    rng = np.random.default_rng(3)
+    corners = rng.uniform(1, 8, (14, 2))
+    boxes = [(x, y, x + rng.uniform(0.2, 0.8), y + rng.uniform(0.2, 0.8)) for x, y in corners]
+    g = _grid(200, 200, boxes=boxes)
+    path = plan_path(g, (0.5, 0.5), (9.4, 9.3))
+    clear = g.clearance_m()
+    on_path = clear[path.cells[:, 0], path.cells[:, 1]]
+    margin = 0.05
+    hug, kept = simplify_path(path, g), simplify_path(path, g, margin_m=margin)
+    d_hug, d_kept = (_obstacle_distance(g, _dense_samples(p.xy)).min() for p in (hug, kept))
+    assert d_hug < R + margin < on_path.min()  # the grid path kept the margin; its shortcut without one did not
+    assert d_kept >= min(R + margin, on_path.min()) - 0.005 and d_kept > d_hug + 0.02, (d_hug, d_kept)
+    assert len(kept) < len(path) and (kept.cells[-1] == path.cells[-1]).all()
+    # a gap just wider than the base: the grid path's clearance there is the bound, and it is passed
+    gap = _grid(80, 60, boxes=[(1.8, 0.0, 2.2, 1.5 - R - 0.03), (1.8, 1.5 + R + 0.03, 2.2, 3.0)])
+    through = plan_path(gap, (0.5, 1.5), (3.5, 1.5))
+    narrow = simplify_path(through, gap, margin_m=margin)
+    assert (narrow.cells[-1] == through.cells[-1]).all()
+    assert _obstacle_distance(gap, _dense_samples(narrow.xy)).min() >= R - 0.005
+    with pytest.raises(ValueError, match="margin"):
+        simplify_path(path, g, margin_m=-0.01)
+
+
 def test_no_corner_cutting_between_diagonal_obstacles():
     # two blocked cells that touch only at a corner close the diagonal between them
     g = OccupancyGrid(np.zeros((12, 12), bool), (0.0, 0.0), 0.1)

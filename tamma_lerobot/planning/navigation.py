@@ -418,31 +418,49 @@ def _segment_clear(cm: _CostMap, a: np.ndarray, b: np.ndarray) -> bool:
     return not cm.blocked[cells[:, 0], cells[:, 1]].any()
 
 
-def simplify_path(path: Path, grid: OccupancyGrid, robot_radius: float = BASE_RADIUS_M) -> Path:
+def simplify_path(path: Path, grid: OccupancyGrid, robot_radius: float = BASE_RADIUS_M,
+                  margin_m: float = 0.0) -> Path:
     """Line-of-sight shortcutting: from each kept waypoint, skip ahead to a far path cell whose straight
     line from it touches no blocked cell of the inflated grid. Fewer, longer segments for
-    ``WaypointFollower``; the shortcuts hug the inflated obstacles that the clearance cost kept the grid
-    path away from."""
+    ``WaypointFollower``. ``margin_m``: a shortcut also keeps ``margin_m`` beyond the radius from
+    every obstacle, or, where the grid path itself passes nearer, the grid path's own clearance over
+    the cells it skips (with 0 the shortcuts hug the inflated obstacles that the clearance cost kept
+    the grid path away from, and a base that drifts by its localisation error touches them: dev pour
+    room 408, a box touched while carrying)."""
     cells = np.asarray(path.cells)
     if len(cells) <= 2:
         return Path(np.array(path.xy, float), cells.copy(), path.cost)
     cm = _cost_map(grid, robot_radius, 0.0, 1.0)
+    if margin_m < 0:
+        raise ValueError(f"simplify_path(margin_m={margin_m}): the margin must be >= 0")
+    on_path = cm.clearance[cells[:, 0], cells[:, 1]]
+    want = robot_radius + margin_m
+
+    def clear(i: int, j: int) -> bool:
+        if not _segment_clear(cm, cells[i], cells[j]):
+            return False
+        if margin_m == 0:
+            return True
+        need = min(want, float(on_path[i : j + 1].min()))
+        seg = _segment_cells(cells[i], cells[j])
+        return bool((cm.clearance[seg[:, 0], seg[:, 1]] >= need - 1e-9).all())
+
     last = len(cells) - 1
     keep, i = [0], 0
     while i < last:
         # gallop then bisect for a far visible cell: O(log K) segment checks per kept waypoint. Visibility
         # along a path is not monotone, so this finds a far clear shortcut, not always the farthest.
         ok, step = i + 1, 1  # the next cell is always reachable: the search made that move
-        while ok + step <= last and _segment_clear(cm, cells[i], cells[ok + step]):
+        while ok + step <= last and clear(i, ok + step):
             ok += step
             step *= 2
         bad = ok + step
         if bad > last:
-            bad = last + 1 if _segment_clear(cm, cells[i], cells[last]) else last
+            bad = last + 1 if clear(i, last) else last
             ok = last if bad > last else ok
         while bad - ok > 1:
             mid = (ok + bad) // 2
-            ok, bad = (mid, bad) if _segment_clear(cm, cells[i], cells[mid]) else (ok, mid)
+            ok, bad = (mid, bad) if clear(i, mid) else (ok, mid)
         keep.append(ok)
         i = ok
     kept = cells[keep]

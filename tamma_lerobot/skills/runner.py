@@ -49,6 +49,10 @@ from .interfaces import Held, HoldLost, MobileManipulator, SkillFailure, World
 from .placement import free_spots, inside_spots, object_inside, object_on, surface_at
 from .pouring import pour_frames, pour_pose_at
 
+#: what a base path's shortcuts keep beyond the footprint from the map's obstacles where the grid path
+#: did: twice the base's localisation error (1 sigma per axis), which the follower's pose carries
+PATH_MARGIN_M = 2.0 * geometry.BASE_LOCALISATION_SIGMA_M
+
 # an upright RRT (liquid inside) keeps the held axis within this of vertical at every checked
 # configuration, inside the 25 deg the whole path is then checked against
 UPRIGHT_PLAN_TILT_RAD = math.radians(20.0)
@@ -292,7 +296,7 @@ class TaskRunner:
             raise err
         grid = self.base_map()
         try:
-            path = simplify_path(plan_path(grid, pose[:2], goal[:2]), grid)
+            path = simplify_path(plan_path(grid, pose[:2], goal[:2]), grid, margin_m=PATH_MARGIN_M)
         except NavigationError as err:
             raise SkillFailure("navigate", what, str(err)) from err
         self._log("navigate", f"{what}: to {np.round(goal, 2).tolist()} ({path.length_m:.2f} m)")

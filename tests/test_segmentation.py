@@ -631,3 +631,19 @@ def test_an_object_on_table_the_view_does_not_show_is_kept_and_a_chair_back_besi
     # the chair's back above the table's height: its foot at that height is its own surface, seen
     for res in (with_hidden, without):
         assert not any((m.mask & chair_px).sum() > 0.2 * m.mask.sum() for m in res.masks)
+
+
+def test_a_short_arc_gives_no_circle():
+    """A circle fitted to under 60 deg of arc runs off to flat, large circles: dev pour room 405's
+    mug, fused from a 7 cm piece spanning 35 deg of a 22 cm circle, was named a pot twice its size.
+    The points must span at least a 60 deg arc (chord >= radius) for the circle to count."""
+    rng = np.random.default_rng(5)
+
+    def arc(span_deg, r=0.045, n=500, noise=0.002):
+        a = rng.uniform(-math.radians(span_deg) / 2, math.radians(span_deg) / 2, n)
+        rr = r + rng.normal(0, noise, n)
+        return np.c_[rr * np.cos(a), rr * np.sin(a), 0.75 + rng.uniform(0, 0.09, n)]
+
+    assert shape_features(arc(120), 0.75)["diameter"] == pytest.approx(0.09, abs=0.012)
+    short = shape_features(arc(35), 0.75)
+    assert short["diameter"] == 0.0 and short["length"] < 0.03

@@ -361,7 +361,10 @@ def shape_features(points: np.ndarray, support_z: float | None = None,
         r_fit = float(r_at.max())  # the widest section: the footprint's diameter
         dist = np.hypot(q[:, 0] - ox, q[:, 1] - oy)
         on_circle = float((np.abs(dist - r_at) < max(0.003, 0.04 * r_mid)).mean())
-        if on_circle >= 0.6 and 0.01 <= r_mid and r_fit <= 0.2:
+        # a circle is trusted where the points span at least a 60 deg arc of it (chord >= radius): on
+        # a shorter arc the fit runs off to flat, large circles (dev pour room 405: a mug's 7 cm piece
+        # spanning 35 deg of a 22 cm circle, so the mug was named a pot twice its size)
+        if on_circle >= 0.6 and 0.01 <= r_mid and r_fit <= 0.2 and length >= r_fit:
             diameter, circle_xy = 2.0 * r_fit, (float(ox), float(oy))
             # a handle sticks out of the wall anywhere above the foot: a mug's at mid height, a
             # pot's at its rim, above the band (the wall's radius there: the band's top one)

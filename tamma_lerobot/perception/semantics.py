@@ -286,9 +286,16 @@ def _fragments_of_one(tracks: list[_Track], hits, pts: np.ndarray, dist: float) 
     return True
 
 
+#: the largest container's footprint (m): no two pieces of one object together exceed it
+MAX_CONTAINER_M, MAX_CONTAINER_WIDTH_M = 0.35, 0.25
+#: how near two pieces of one object come somewhere (the segmenter's joining distance), and how level
+#: a container's rim is between two of its pieces
+JOIN_M = 0.015
+
+
 def _inside_small(small: _Track, big: _Track, margin_m: float = 0.005, max_union_m: float = 0.16,
-                  max_container_m: float = 0.35, max_piece_union_m: float = 0.11, join_m: float = 0.015,
-                  max_container_width_m: float = 0.25, max_wall_fill: float = 0.62) -> bool:
+                  max_container_m: float = MAX_CONTAINER_M, max_piece_union_m: float = 0.11, join_m: float = JOIN_M,
+                  max_container_width_m: float = MAX_CONTAINER_WIDTH_M, max_wall_fill: float = 0.62) -> bool:
     """Two pieces of one object: they come within ``join_m`` and together are no wider than
     ``max_piece_union_m``; or together they span no more than the bigger one's minimum-area
     rectangle (within 10 %) and no more than the largest container; or both are thin walls (convex
@@ -794,8 +801,8 @@ def _join_copies(built, spread_m, views, segs, shape_category, geometry_weight, 
 FLOAT_M = 0.02
 
 
-def _floating_pair(insts: list, level_m: float = 0.015, max_container_m: float = 0.35,
-                   max_container_width_m: float = 0.25) -> tuple[int, int] | None:
+def _floating_pair(insts: list, level_m: float = JOIN_M, max_container_m: float = MAX_CONTAINER_M,
+                   max_container_width_m: float = MAX_CONTAINER_WIDTH_M) -> tuple[int, int] | None:
     """A floating piece and the instance it belongs to, as indices ``(whole, piece)`` into
     ``insts``, or None. A confirmed instance whose lowest point lies more than :data:`FLOAT_M` above
     its support, in every view that saw it, is the top of something whose lower part those views

@@ -61,11 +61,16 @@ from scipy.sparse.csgraph import dijkstra
 from tamma_lerobot.geometry.occupancy import OccupancyGrid  # noqa: F401 (re-exported: the planner's map type)
 from tamma_lerobot.geometry.transforms import wrap_angle
 from tamma_lerobot.robots.mobile_panda.geometry import (
+    BASE_LOCALISATION_SIGMA_M,
     BASE_MAX_ANG_RPS,
     BASE_MAX_LIN_MPS,
     BASE_RADIUS_M,
     T_BASE_ARM,
 )
+
+#: what a base path's shortcuts keep beyond the footprint from obstacles where the grid path did
+#: (``simplify_path(margin_m=)``): twice the base's localisation error (1 sigma per axis)
+PATH_MARGIN_M = 2.0 * BASE_LOCALISATION_SIGMA_M
 
 _SQRT2 = math.sqrt(2.0)
 _CORNER_TOL_M = 0.01  # how near a corner the follower gets before turning to the next segment

@@ -34,6 +34,7 @@ from tamma_lerobot.planning import grasps as G
 from tamma_lerobot.planning.arm import PandaPlanner, PlanningFailed, UnreachablePose
 from tamma_lerobot.planning.ik import IKError
 from tamma_lerobot.planning.navigation import (
+    PATH_MARGIN_M,
     NavigationError,
     WaypointFollower,
     choose_base_goal,
@@ -48,10 +49,6 @@ from .grasping import grasp_candidates
 from .interfaces import Held, HoldLost, MobileManipulator, SkillFailure, World
 from .placement import free_spots, inside_spots, object_inside, object_on, surface_at
 from .pouring import pour_frames, pour_pose_at
-
-#: what a base path's shortcuts keep beyond the footprint from the map's obstacles where the grid path
-#: did: twice the base's localisation error (1 sigma per axis), which the follower's pose carries
-PATH_MARGIN_M = 2.0 * geometry.BASE_LOCALISATION_SIGMA_M
 
 # an upright RRT (liquid inside) keeps the held axis within this of vertical at every checked
 # configuration, inside the 25 deg the whole path is then checked against

@@ -14,8 +14,7 @@ import numpy as np
 from tamma_lerobot import rig as rigs
 from tamma_lerobot.geometry.transforms import wrap_angle
 from tamma_lerobot.geometry.pointcloud import PinholeIntrinsics
-from tamma_lerobot.planning.navigation import NavigationError, WaypointFollower, plan_path, simplify_path
-from tamma_lerobot.robots.mobile_panda import geometry
+from tamma_lerobot.planning.navigation import PATH_MARGIN_M, NavigationError, WaypointFollower, plan_path, simplify_path
 from tamma_lerobot.robots.mobile_panda.backends import (
     MobileBackend,
     MobilePandaSetupError,
@@ -129,7 +128,7 @@ class SimMobileBackend(MobileBackend):
             raise NavigationGoalFailed(f"navigation goal ({x:.2f}, {y:.2f}) refused: {err}") from err
         self._goal = goal
         grid = self.base_map()
-        self._follower = WaypointFollower(simplify_path(path, grid, margin_m=2.0 * geometry.BASE_LOCALISATION_SIGMA_M), grid,
+        self._follower = WaypointFollower(simplify_path(path, grid, margin_m=PATH_MARGIN_M), grid,
                                           goal_yaw=goal[2])
         self._goal_status = "moving"
 

@@ -51,7 +51,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
-from tamma_lerobot.geometry.polygons import within_rect
+from tamma_lerobot.geometry.polygons import in_rect, within_rect
 from tamma_lerobot.perception.segmentation.base import (
     CATEGORIES,
     HOLDING_RECEPTACLES,
@@ -693,12 +693,8 @@ def _walls_around_nothing(a: np.ndarray, b: np.ndarray, level_m: float, core: fl
     p = np.concatenate([a, b])
     z0 = float(np.percentile(p[:, 2], 1))
     up = p[p[:, 2] > z0 + (max(top_a, top_b) - z0) / 3.0]
-    (cx, cy), (w, h), ang = cv2.minAreaRect(p[:, :2].astype(np.float32))
-    t = math.radians(ang)
-    d = up[:, :2] - (cx, cy)
-    u = d[:, 0] * math.cos(t) + d[:, 1] * math.sin(t)
-    v = -d[:, 0] * math.sin(t) + d[:, 1] * math.cos(t)
-    in_core = (np.abs(u) < core * w / 2) & (np.abs(v) < core * h / 2)
+    centre, (w, h), ang = cv2.minAreaRect(p[:, :2].astype(np.float32))
+    in_core = in_rect(up, centre, (core * w, core * h), math.radians(ang))
     return float(in_core.sum()) <= max_core_share * len(p)
 
 
@@ -813,20 +809,21 @@ def _floating_pair(insts: list, level_m: float = JOIN_M, max_container_m: float 
     largest container."""
     import cv2
 
-    def bottom_gap(inst) -> float:
+    def bottom_gap_m(inst) -> float:
         if inst.support_height is None or len(inst.points) < 5:
             return 0.0
         return float(np.percentile(inst.points[:, 2], 2) - inst.support_height)
 
+    floats = [bottom_gap_m(i) > FLOAT_M for i in insts]
+    tops_z = [float(np.percentile(i.points[:, 2], 98)) if len(i.points) else -np.inf for i in insts]
     best = None
     for b, ib in enumerate(insts):
-        if bottom_gap(ib) <= FLOAT_M:
+        if not floats[b]:
             continue
-        top_b = float(np.percentile(ib.points[:, 2], 98))
         for a, ia in enumerate(insts):
-            if a == b or (ia.colour, ia.subscene) != (ib.colour, ib.subscene) or bottom_gap(ia) > FLOAT_M:
+            if a == b or floats[a] or (ia.colour, ia.subscene) != (ib.colour, ib.subscene):
                 continue
-            if abs(float(np.percentile(ia.points[:, 2], 98)) - top_b) > level_m:
+            if abs(tops_z[a] - tops_z[b]) > level_m:
                 continue
             _, (w, h), _ = cv2.minAreaRect(np.concatenate([ia.points, ib.points])[:, :2].astype(np.float32))
             if max(w, h) > max_container_m or min(w, h) > max_container_width_m:

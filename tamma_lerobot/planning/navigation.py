@@ -432,12 +432,12 @@ def simplify_path(path: Path, grid: OccupancyGrid, robot_radius: float = BASE_RA
     the cells it skips (with 0 the shortcuts hug the inflated obstacles that the clearance cost kept
     the grid path away from, and a base that drifts by its localisation error touches them: dev pour
     room 408, a box touched while carrying)."""
+    if margin_m < 0:
+        raise ValueError(f"simplify_path(margin_m={margin_m}): the margin must be >= 0")
     cells = np.asarray(path.cells)
     if len(cells) <= 2:
         return Path(np.array(path.xy, float), cells.copy(), path.cost)
     cm = _cost_map(grid, robot_radius, 0.0, 1.0)
-    if margin_m < 0:
-        raise ValueError(f"simplify_path(margin_m={margin_m}): the margin must be >= 0")
     on_path = cm.clearance[cells[:, 0], cells[:, 1]]
     want = robot_radius + margin_m
 

@@ -646,16 +646,16 @@ def support_hidden(view, depth: np.ndarray, pts: np.ndarray, plane, occluded_m: 
     table, a chair's back standing at it), the foot is visible and the point is not on the table."""
     intr = view.intrinsics
     H, W = int(intr.height), int(intr.width)
-    foot = np.c_[pts[:, :2], plane.height_at(pts[:, :2])]
-    T = np.linalg.inv(np.asarray(view.T_map_cam, np.float64))
-    pc = foot @ T[:3, :3].T + T[:3, 3]
-    z = pc[:, 2]
+    foot_map = np.c_[pts[:, :2], plane.height_at(pts[:, :2])]
+    T_cam_map = np.linalg.inv(np.asarray(view.T_map_cam, np.float64))
+    foot_cam = foot_map @ T_cam_map[:3, :3].T + T_cam_map[:3, 3]
+    z = foot_cam[:, 2]  # the foot's depth along the optical axis (m)
     hidden = np.zeros(len(pts), bool)
     front = z > 1e-6
     u = np.full(len(pts), -1.0)
     v = np.full(len(pts), -1.0)
-    u[front] = intr.fx * pc[front, 0] / z[front] + intr.cx
-    v[front] = intr.fy * pc[front, 1] / z[front] + intr.cy
+    u[front] = intr.fx * foot_cam[front, 0] / z[front] + intr.cx
+    v[front] = intr.fy * foot_cam[front, 1] / z[front] + intr.cy
     inside = front & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
     hidden[front & ~inside] = True
     iu, iv = np.round(u[inside]).astype(np.int64), np.round(v[inside]).astype(np.int64)
@@ -792,10 +792,10 @@ class ClassicalSegmenter(Segmenter):
             if self.hidden_support_m > 0 and not inside.all():
                 # beyond the table this view shows: still on it where the table beneath is hidden
                 rest = np.flatnonzero(ok.ravel())[~inside]
-                near = _inside_convex(_grow_polygon(pl.hull_xy, self.hidden_support_m), P.reshape(-1, 3)[rest][:, :2])
-                rest = rest[near]
-                if len(rest):
-                    idx = np.concatenate([idx, rest[support_hidden(view, depth, P.reshape(-1, 3)[rest], pl)]])
+                P_rest = P.reshape(-1, 3)[rest]
+                near = _inside_convex(_grow_polygon(pl.hull_xy, self.hidden_support_m), P_rest[:, :2])
+                if near.any():
+                    idx = np.concatenate([idx, rest[near][support_hidden(view, depth, P_rest[near], pl)]])
             best_h.ravel()[idx] = hh.ravel()[idx]
             best_p.ravel()[idx] = k
         obj = best_p >= 0

@@ -335,7 +335,7 @@ def test_a_look_at_a_toy_is_taken_whatever_its_stand_in_fits():
     0.6, yet the fit places it within 12 mm where the belief was 30 mm off: the look now moves the
     belief (under base drift a kept belief closed the gripper on nothing: dev tidy-up 504)."""
     from tamma_lerobot.objects import categories
-    from tamma_lerobot.policies.tamma.world import PerceivedWorld, WorldModel
+    from tamma_lerobot.policies.tamma.world import LOCATED_SPREAD_M, PerceivedWorld, WorldModel
     from tamma_lerobot.sim.tamma_room import TammaRoomSim
 
     categories.use_templates("family")
@@ -349,8 +349,10 @@ def test_a_look_at_a_toy_is_taken_whatever_its_stand_in_fits():
         belief = {"name": "red_car#1", "category": "toy", "colour": "red", "size": tuple(o["size"]),
                   "T_map_obj": T, "centre": np.asarray(o["centre"], float) + [0.03, 0.0, 0.0], "table": o["table"]}
         world = PerceivedWorld(WorldModel(objects={"red_car#1": belief}), robot=None, look_radius_m=SPREAD)
+        assert world.position_spread_m("red_car#1") == SPREAD  # from the scan alone
         out = world.look("red_car#1", view)
         assert out["score"] < 0.6 and out["found"], out
+        assert world.position_spread_m("red_car#1") == LOCATED_SPREAD_M  # found where it is
         moved = world.model.objects["red_car#1"]["centre"]
         assert np.hypot(*(np.asarray(moved[:2]) - np.asarray(o["centre"][:2]))) < 0.012, (moved, o["centre"])
     finally:

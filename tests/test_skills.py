@@ -285,3 +285,97 @@ def test_an_object_no_grasp_fits_ends_the_task_saying_so_before_the_robot_moves(
     assert not res["success"] and res["stage"] == "grasp_plan", res
     assert "no grasp fits it: a cube estimated 90 x 90 x 50 mm, and the hand opens 80 mm" in res["message"], res["message"]
     assert robot.odometry_m == 0.0
+
+
+def test_a_bottle_put_down_to_look_keeps_clear_of_the_cup_it_is_about_to_pour_into():
+    """Dev pour room 401: the bottle, put down so that the wrist camera could see the cup, was set
+    10 cm from a cup believed 6 cm off, and knocked it over. Spots for a set-down keep the cup's
+    believed-position spread on top of the usual gap, and stay off the camera's line to it; once a
+    look has found the cup, its spread is a look's and spots may come near again."""
+    from tamma_lerobot.geometry.polygons import convex_gap, place_polygon, segment_point_distance
+    from tamma_lerobot.geometry.transforms import pose
+    from tamma_lerobot.objects.categories import category_template
+    from tamma_lerobot.policies.tamma.world import LOCATED_SPREAD_M, perceived_runner
+    from tamma_lerobot.robots.mobile_panda import geometry
+    from tamma_lerobot.skills.placement import free_spots
+
+    model = hand_built_world()
+    base = (0.35, 0.0, 0.0)  # facing table_a (x 0.9-1.7) from its -x side
+    xy_arm = geometry.T_map_arm(base)[:2, 3]
+    ahead = xy_arm + [0.45, 0.0]  # where the arm puts things down without driving
+    for name, cat, xy in (("cup", "cup", ahead + [0.08, 0.0]), ("bottle", "bottle", (1.5, 0.2))):
+        spec = category_template(cat)
+        T = pose(float(xy[0]), float(xy[1]), 0.75)
+        model.objects[name] = {"name": name, "category": cat, "colour": "blue", "size": tuple(spec.size),
+                               "T_map_obj": T, "centre": (T @ np.r_[0.0, 0.0, spec.size[2] / 2, 1.0])[:3],
+                               "table": "table_a", "surface": "top"}
+    del model.objects["red_cube"]
+    robot = FakeMobilePanda(lambda: {}, base_pose=base)
+    runner = perceived_runner(robot, model)
+    spread = runner.position_spread_m("cup")
+    assert spread == runner.world.look_radius_m > 0.1  # known from the scan alone: two stations' spread
+
+    cup = runner.objects()["cup"]
+    P_cup = place_polygon(runner.spec("cup").footprint, *cup["T_map_obj"][:2, 3], 0.0)
+    fp = runner.spec("bottle").footprint
+    gap = lambda p: convex_gap(place_polygon(fp, p[0], p[1], 0.0), P_cup)  # noqa: E731
+    plain = runner._spots_before_arm("table_a", "bottle")
+    assert gap(plain[0]) < 0.03 + spread  # the spot nearest the arm's reach is right by the cup
+    spots = runner._spots_before_arm("table_a", "bottle", clear_of="cup", n=4)
+    assert len(spots) == 4
+    for p in spots:
+        assert gap(p) >= 0.03 + spread - 1e-9
+        assert float(segment_point_distance(xy_arm, cup["T_map_obj"][:2, 3], p)[0]) >= spread  # off the camera's line
+    assert float(np.linalg.norm(spots[0] - ahead)) < 0.5  # still within the arm's reach
+
+    runner.world._located.add("cup")  # as World.look does when it finds it
+    assert runner.position_spread_m("cup") == LOCATED_SPREAD_M
+    near = runner._spots_before_arm("table_a", "bottle", clear_of="cup", n=1)[0]
+    assert gap(near) < 0.03 + spread
+
+    try:
+        free_spots(model.tables["table_a"], runner.objects(), runner.spec, "bottle", keep_m={"cup": -0.01})
+    except ValueError as err:
+        assert "keep_m" in str(err)
+    else:
+        raise AssertionError("a negative distance to keep was accepted")
+
+
+def test_a_pour_s_set_down_tries_the_pouring_station_before_driving():
+    """Dev pour room 409: the bottle could not be put down at the first spot from the pouring station,
+    so the base drove 2.6 m to put it down, looked at the cup there, and drove 2.4 m back to pour,
+    its localisation drifting in between. The set-down tries every spot from where the base stands
+    first (``place(drive=False)``), driving only when none takes it."""
+    from tamma_lerobot.skills import SkillFailure
+    from tamma_lerobot.skills.runner import TaskRunner
+
+    calls = []
+
+    class Probe(TaskRunner):
+        def __init__(self):  # only what _set_down_to_look uses
+            self.looked = []
+
+        def objects(self):
+            return {"cup": {"table": "t"}}
+
+        def _spots_before_arm(self, table, name, clear_of=None, n=6):
+            assert clear_of == "cup"
+            return [np.array([float(k), 0.0]) for k in range(n)]
+
+        def place(self, name=None, on=None, inside=None, at=None, table=None, drive=True):
+            calls.append((float(at[0]), drive))
+            if not drive or at[0] < 1.0:
+                raise SkillFailure("place_plan", name, "no reachable placement")
+            return {}
+
+        def _log(self, stage, msg):
+            pass
+
+        def _look(self, name, why, detailed=()):
+            self.looked.append(name)
+            return True
+
+    r = Probe()
+    assert r._set_down_to_look("bottle", "cup")
+    assert calls == [(0.0, False), (1.0, False), (2.0, False), (3.0, False), (0.0, True), (1.0, True)]
+    assert r.looked == ["cup"]

@@ -36,7 +36,9 @@ def place_polygon(P_local: np.ndarray, x: float, y: float, yaw: float) -> np.nda
     return np.asarray(P_local, float) @ rot2(yaw).T + [x, y]
 
 
-def _seg_point_dist(a, b, p) -> np.ndarray:
+def segment_point_distance(a, b, p) -> np.ndarray:
+    """Distances (K,) of the points ``p`` (K, 2) from the segment ``a``-``b``."""
+    a, b, p = np.asarray(a, float), np.asarray(b, float), np.atleast_2d(np.asarray(p, float))
     ab = b - a
     t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-18), 0.0, 1.0)
     return np.linalg.norm(a + t[:, None] * ab - p, axis=1)
@@ -58,7 +60,7 @@ def convex_gap(P: np.ndarray, Q: np.ndarray) -> float:
     d = np.inf
     for A, B in ((P, Q), (Q, P)):
         for i in range(len(A)):
-            d = min(d, float(_seg_point_dist(A[i], A[(i + 1) % len(A)], B).min()))
+            d = min(d, float(segment_point_distance(A[i], A[(i + 1) % len(A)], B).min()))
     return d
 
 

@@ -90,16 +90,25 @@ def surface_at(tables: dict, x: float, y: float, table: str | None = None) -> tu
     return None
 
 
+def footprint_radius(spec) -> float:
+    """The largest distance of ``spec``'s footprint from its origin (m)."""
+    return float(np.max(np.hypot(spec.footprint[:, 0], spec.footprint[:, 1])))
+
+
 def free_spots(table: dict, objects: dict, spec_of, name: str, near_xy=None, step_m: float = 0.04,
-               gap_m: float = 0.03) -> list:
+               gap_m: float = 0.03, keep_m: dict | None = None) -> list:
     """(x, y) on ``table``'s first surface where ``name``'s footprint keeps ``gap_m`` from every other
-    object of ``objects`` (world entries; ``spec_of(name)`` gives each one's shape) and 4 cm from the
-    edge, on a ``step_m`` grid, nearest ``near_xy`` first."""
+    object of ``objects`` (world entries; ``spec_of(name)`` gives each one's shape), ``gap_m +
+    keep_m[other]`` from the objects ``keep_m`` names (where a believed position may be that far off),
+    and 4 cm from the edge, on a ``step_m`` grid, nearest ``near_xy`` first."""
     s = table["surfaces"][0]
     spec = spec_of(name)
-    r = float(np.max(np.hypot(spec.footprint[:, 0], spec.footprint[:, 1])))
-    others = [place_polygon(spec_of(o["name"]).footprint, o["T_map_obj"][0, 3], o["T_map_obj"][1, 3],
-                            yaw_of(o["T_map_obj"]))
+    r = footprint_radius(spec)
+    keep_m = keep_m or {}
+    if any(not v >= 0.0 for v in keep_m.values()):
+        raise ValueError(f"free_spots(keep_m={keep_m}): a distance to keep must be >= 0 (m)")
+    others = [(place_polygon(spec_of(o["name"]).footprint, o["T_map_obj"][0, 3], o["T_map_obj"][1, 3],
+                             yaw_of(o["T_map_obj"])), gap_m + float(keep_m.get(o["name"], 0.0)))
               for o in objects.values() if o["name"] != name]
     hx, hy = s["size"][0] / 2 - r - 0.04, s["size"][1] / 2 - r - 0.04
     out = []
@@ -108,7 +117,7 @@ def free_spots(table: dict, objects: dict, spec_of, name: str, near_xy=None, ste
         for ly in np.arange(-hy, hy + 1e-9, step_m):
             p = c + R @ [lx, ly]
             P = place_polygon(spec.footprint, p[0], p[1], 0.0)
-            if min((convex_gap(P, Q) for Q in others), default=1.0) >= gap_m:
+            if all(convex_gap(P, Q) >= g for Q, g in others):
                 out.append(p)
     if near_xy is not None:
         out.sort(key=lambda p: float(np.linalg.norm(p - np.asarray(near_xy)[:2])))

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tamma_lerobot.geometry.polygons import place_polygon
+from tamma_lerobot.geometry.polygons import place_polygon, segment_point_distance
 from tamma_lerobot.geometry.transforms import rot_z, trans, yaw_of
 from tamma_lerobot.planning import grasps as G
 from tamma_lerobot.planning.arm import PandaPlanner, PlanningFailed, UnreachablePose
@@ -47,7 +47,7 @@ from tamma_lerobot.vocabulary import LONG_TASK, POUR_SUCCESS_ML, SMALL_CATEGORIE
 
 from .grasping import grasp_candidates
 from .interfaces import Held, HoldLost, MobileManipulator, SkillFailure, World
-from .placement import free_spots, inside_spots, object_inside, object_on, surface_at
+from .placement import footprint_radius, free_spots, inside_spots, object_inside, object_on, surface_at
 from .pouring import pour_frames, pour_pose_at
 
 # an upright RRT (liquid inside) keeps the held axis within this of vertical at every checked
@@ -910,10 +910,17 @@ class TaskRunner:
         return hit
 
     def free_spots(self, table: str, name: str, near_xy=None, step_m: float = 0.04,
-                   gap_m: float = 0.03) -> list:
-        """(x, y) on ``table`` where ``name``'s footprint keeps ``gap_m`` from every other object and
-        4 cm from the edge, nearest ``near_xy`` first (``placement.free_spots``)."""
-        return free_spots(self.tables()[table], self.objects(), self.spec, name, near_xy, step_m, gap_m)
+                   gap_m: float = 0.03, keep_m: dict | None = None) -> list:
+        """(x, y) on ``table`` where ``name``'s footprint keeps ``gap_m`` from every other object
+        (``gap_m + keep_m[other]`` from those ``keep_m`` names) and 4 cm from the edge, nearest
+        ``near_xy`` first (``placement.free_spots``)."""
+        return free_spots(self.tables()[table], self.objects(), self.spec, name, near_xy, step_m, gap_m, keep_m)
+
+    def position_spread_m(self, name: str) -> float:
+        """How far ``name``'s believed position may be from where it is (the world's
+        ``position_spread_m``; a world that knows the truth, or does not say, gives 0)."""
+        f = getattr(self.world, "position_spread_m", None)
+        return float(f(name)) if f is not None else 0.0
 
     def _release_width(self) -> float:
         """Opening that lets go of the held object without reaching far out (neighbours, walls)."""
@@ -965,9 +972,10 @@ class TaskRunner:
         return any("_placed" in p and o["name"] not in p for p in pairs)
 
     def place(self, name: str | None = None, on: str | None = None, inside: str | None = None, at=None,
-              table: str | None = None) -> dict:
+              table: str | None = None, drive: bool = True) -> dict:
         """Put the held object down: ``on`` another object's top, ``inside`` a container, or ``at``
-        (x, y) on a table. Returns the object's entry in the world after it came to rest."""
+        (x, y) on a table; ``drive=False``: from where the base stands, or not at all. Returns the
+        object's entry in the world after it came to rest."""
         if self.held is None or (name is not None and name != self.held.name):
             raise SkillFailure("place", name, "not holding it")
         name = self.held.name
@@ -975,8 +983,13 @@ class TaskRunner:
         goals, point, touch = self._place_goals(name, on, inside, at, table)
         detailed = (inside,) if inside else ()
         pl = self.planner
-        sols = self._reach(point, lambda p, n: self._place_solutions(goals, p, n, detailed), 6, name,
-                           "place_plan", "no reachable placement")
+        if drive:
+            sols = self._reach(point, lambda p, n: self._place_solutions(goals, p, n, detailed), 6, name,
+                               "place_plan", "no reachable placement")
+        else:
+            sols = self._place_solutions(goals, None, 6, detailed)
+            if not sols:
+                raise SkillFailure("place_plan", name, "no reachable placement from where the base stands")
         if (on or inside) and self._look(on or inside, "place", detailed):  # the support or the container
             goals, point, touch = self._place_goals(name, on, inside, at, table)
             sols = self._solve_again(point, lambda p, n: self._place_solutions(goals, p, n, detailed), 6, name,
@@ -1187,9 +1200,9 @@ class TaskRunner:
             return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": False}
         self._log("pour", f"{poured:.0f} ml in {cup}")
         tab = self.objects()[cup]["table"]
-        spots = self._spots_before_arm(tab, bottle)
+        spots = self._spots_before_arm(tab, bottle, clear_of=cup)
         put_down = False
-        for xy in spots[:6]:
+        for xy in spots:
             try:
                 self.place(bottle, at=xy, table=tab)
                 put_down = True
@@ -1204,23 +1217,48 @@ class TaskRunner:
         poured = self._liquid_ml(cup)
         return {"success": poured > POUR_SUCCESS_ML, "liquid_ml": poured, "put_down": put_down}
 
-    def _spots_before_arm(self, table: str, name: str) -> list:
-        """``free_spots`` of ``table`` for ``name``, nearest the point 0.45 m ahead of the arm's base
-        (map xy) first: where the arm puts a thing down without driving."""
+    def _spots_before_arm(self, table: str, name: str, clear_of: str | None = None, n: int = 6) -> list:
+        """Up to ``n`` ``free_spots`` of ``table`` for ``name``, nearest the point 0.45 m ahead of the
+        arm's base (map xy) first: where the arm puts a thing down without driving. ``clear_of``: an
+        object to leave alone (the cup of a pour). Spots that keep its ``position_spread_m`` on top
+        of the usual gap, and do not stand between the arm and it (where they would hide it from the
+        wrist camera), come first: put down beside a cup believed 6 cm off, a bottle knocked it over
+        (dev pour room 401). The usual spots follow, for tables where no such spot is in reach."""
         x, y, yaw = self.robot.base_pose()
         xy_arm = geometry.T_map_arm((x, y, yaw))[:2, 3]
-        return self.free_spots(table, name, near_xy=xy_arm + 0.45 * np.array([math.cos(yaw), math.sin(yaw)]))
+        ahead = xy_arm + 0.45 * np.array([math.cos(yaw), math.sin(yaw)])
+        spots = self.free_spots(table, name, near_xy=ahead)
+        if clear_of is None or clear_of not in self.objects():
+            return spots[:n]
+        o = self.objects()[clear_of]
+        spread = self.position_spread_m(clear_of)
+        far = self.free_spots(table, name, near_xy=ahead, keep_m={clear_of: spread}) if spread > 0.0 else spots
+        c = np.asarray(o["T_map_obj"], float)[:2, 3]
+        reach = footprint_radius(self.spec(name)) + footprint_radius(self.spec(clear_of)) + spread
+        free = [p for p in far if float(segment_point_distance(xy_arm, c, p)[0]) >= reach]
+        out = free[:n]
+        for p in far + spots:
+            if len(out) >= n:
+                break
+            if not any(np.allclose(p, q) for q in out):
+                out.append(p)
+        return out
 
     def _set_down_to_look(self, bottle: str, cup: str) -> bool:
         """The held bottle hides the wrist camera's view, and the cup's believed pose carries the
         scan's and the base's errors: put the bottle down upright on the cup's table beside the base,
-        look at the cup with the hand free, and say whether that was done (the bottle is then on the
+        clear of the cup and of the camera's line to it (``_spots_before_arm(clear_of=cup)``), look
+        at the cup with the hand free, and say whether that was done (the bottle is then on the
         table; when no spot takes it, it stays in the hand and the cup is poured into where it is
         believed)."""
         tab = self.objects()[cup]["table"]
-        for xy in self._spots_before_arm(tab, bottle)[:4]:
+        spots = self._spots_before_arm(tab, bottle, clear_of=cup, n=4)
+        # from the pouring station first: the look's correction holds where the base does not drive
+        # between the look and the pour (dev pour room 409 drove 2.6 m to put the bottle down and 1.3 m
+        # back to pour, its base error drifting on the way); driving to a spot is the fallback
+        for xy, drive in [(p, False) for p in spots] + [(p, True) for p in spots[:2]]:
             try:
-                self.place(bottle, at=xy, table=tab)
+                self.place(bottle, at=xy, table=tab, drive=drive)
             except SkillFailure as err:
                 if err.stage not in ("place_plan", "navigate"):
                     raise

@@ -35,6 +35,10 @@ from tamma_lerobot.perception.templates import GENERIC
 from tamma_lerobot.skills import HoldLost, TaskRunner
 
 EMPTY_GRIP_M = 0.0025  # the fingers closed to less than this: nothing between them
+#: how far a position a look found (or the robot's own put-down) may be off: the looks traced on dev
+#: pour rooms 401 and 409 left 2.4-2.6 mm; the rest is the hand-eye calibration's few mm and the base's
+#: drift over a short drive (2.5 cm spread decorrelating over 2 m: ~1.2 cm after 0.5 m)
+LOCATED_SPREAD_M = 0.02
 
 
 @dataclass
@@ -142,6 +146,7 @@ class PerceivedWorld:
             look_radius_m = station_spread_m(BASE_LOCALISATION_SIGMA_M, BASE_LOCALISATION_SIGMA_DEG)
         self.look_radius_m, self.look_min_score = float(look_radius_m), float(look_min_score)
         self._held: tuple[str, np.ndarray] | None = None  # name, T_tcp_obj
+        self._located: set[str] = set()  # found by a look or put down by the robot since the scan
         if pour_source is not None:
             model.liquid.setdefault(pour_source, 300.0)
 
@@ -164,6 +169,13 @@ class PerceivedWorld:
 
     def base_map(self):
         return self.model.base_map
+
+    def position_spread_m(self, name: str) -> float:
+        """How far the believed position of ``name`` may be from where it is, at 95 %: an object known
+        from the scan alone carries the scan stations' and the base's errors (``look_radius_m``, the
+        spread two stations give one object); one a look found, or the robot put down, is within
+        :data:`LOCATED_SPREAD_M` of it (the look's error, a few mm, and the hand-eye calibration's)."""
+        return LOCATED_SPREAD_M if (name in self._located or name in self.model.moved) else self.look_radius_m
 
     def collision_shapes(self) -> list[dict]:
         out = []
@@ -213,6 +225,7 @@ class PerceivedWorld:
         T_new = T.copy()
         T_new[:2, 3] += shift
         self.model.set_pose(name, T_new)
+        self._located.add(name)
         return {**out, "found": True, "moved_mm": out["shift_mm"]}
 
     # ---- handling --------------------------------------------------------------------------------

@@ -24,6 +24,7 @@ from tamma_lerobot.planning.navigation import (
     WaypointFollower,
     choose_base_goal,
     occupancy_from_points,
+    plan_base_path,
     plan_path,
     simplify_path,
 )
@@ -289,6 +290,31 @@ def test_simplified_paths_keep_a_margin_where_the_grid_path_had_it():
     assert _obstacle_distance(gap, _dense_samples(narrow.xy)).min() >= R - 0.005
     with pytest.raises(ValueError, match="margin"):
         simplify_path(path, g, margin_m=-0.01)
+
+
+def test_a_base_path_keeps_out_of_the_localisation_band_where_a_way_round_exists():
+    """Dev pour room 408: the path passed a box just beyond the footprint (the clearance cost alone
+    prefers that to a longer way), the base's localisation error took it into the box and the jolt
+    shook the carried bottle out. A base path keeps twice the localisation error plus half a cell
+    (an obstacle's face may lie half a cell nearer than its cell's centre) where a way round exists,
+    and still takes a passage that has none."""
+    keep = navigation.PATH_MARGIN_M + 0.5 * 0.05
+    # a wall with a doorway one cell wider than the base on the straight line, a wide one 2 m aside
+    w = 2 * R + 0.06
+    g = _grid(120, 100, boxes=[(2.9, 0.0, 3.1, 1.5 - w / 2), (2.9, 1.5 + w / 2, 3.1, 2.9), (2.9, 4.1, 3.1, 5.0)])
+    start, goal = (1.5, 1.5), (4.5, 1.5)
+    plain = simplify_path(plan_path(g, start, goal), g)
+    base = plan_base_path(g, start, goal)
+    d_plain, d_base = (_obstacle_distance(g, _dense_samples(p.xy)).min() - R for p in (plain, base))
+    assert d_plain < keep <= d_base + 0.005, (d_plain, d_base)  # through the narrow door, or round by the wide one
+    assert base.xy[:, 1].max() > 2.9 and np.allclose(base.xy[-1], plain.xy[-1])
+    # the narrow door alone: passed all the same
+    door = _grid(120, 100, boxes=[(2.9, 0.0, 3.1, 1.5 - w / 2), (2.9, 1.5 + w / 2, 3.1, 5.0)])
+    through = plan_base_path(door, start, goal)
+    assert np.allclose(through.xy[-1], plain.xy[-1]) and through.xy[:, 1].max() < 2.0
+    assert _obstacle_distance(door, _dense_samples(through.xy)).min() >= R - 0.005
+    with pytest.raises(ValueError, match="keep_m"):
+        plan_path(g, start, goal, keep_m=-0.01)
 
 
 def test_no_corner_cutting_between_diagonal_obstacles():

@@ -68,9 +68,14 @@ from tamma_lerobot.robots.mobile_panda.geometry import (
     T_BASE_ARM,
 )
 
-#: what a base path's shortcuts keep beyond the footprint from obstacles where the grid path did
-#: (``simplify_path(margin_m=)``): twice the base's localisation error (1 sigma per axis)
+#: what a base path keeps beyond the footprint from obstacles wherever it can (``plan_path(keep_m=)``,
+#: and ``simplify_path(margin_m=)`` where the grid path did): twice the base's localisation error (1
+#: sigma per axis)
 PATH_MARGIN_M = 2.0 * BASE_LOCALISATION_SIGMA_M
+#: the extra cost factor of a step inside ``plan_path``'s keep-out band: 10 m of detour are worth 1 m
+#: less beside an obstacle (dev pour room 408: a path 1 cm beyond the footprint, as planned, touched a
+#: box, and the jolt shook a carried bottle out of the fingers)
+KEEP_OUT_COST = 10.0
 
 _SQRT2 = math.sqrt(2.0)
 _CORNER_TOL_M = 0.01  # how near a corner the follower gets before turning to the next segment
@@ -190,13 +195,15 @@ class _CostMap(NamedTuple):
 
 
 def _cost_map(grid: OccupancyGrid, robot_radius: float, clearance_weight: float,
-              clearance_scale_m: float) -> _CostMap:
-    if clearance_weight < 0 or not clearance_scale_m > 0:
-        raise ValueError(f"need clearance_weight >= 0 and clearance_scale_m > 0, got {clearance_weight}, "
-                         f"{clearance_scale_m}")
+              clearance_scale_m: float, keep_m: float = 0.0) -> _CostMap:
+    if clearance_weight < 0 or not clearance_scale_m > 0 or not keep_m >= 0:
+        raise ValueError(f"need clearance_weight >= 0, clearance_scale_m > 0 and keep_m >= 0, got "
+                         f"{clearance_weight}, {clearance_scale_m}, {keep_m}")
     clearance = grid.clearance_m()
     margin = np.maximum(clearance - robot_radius, 0.0)
     mult = 1.0 + clearance_weight * np.exp(-margin / clearance_scale_m)
+    if keep_m > 0:  # the band the base keeps out of where any other way exists
+        mult = mult + KEEP_OUT_COST * (margin < keep_m)
     # the same cells as grid.inflated(robot_radius) (a test checks), without a second pass over the grid
     blocked = clearance <= robot_radius + _RADIUS_EPS * grid.resolution
     return _CostMap(blocked, clearance, mult)
@@ -279,7 +286,7 @@ _graph_cache_lock = threading.Lock()
 
 
 def _search_graph(grid: OccupancyGrid, robot_radius: float, clearance_weight: float,
-                  clearance_scale_m: float) -> _SearchGraph:
+                  clearance_scale_m: float, keep_m: float = 0.0) -> _SearchGraph:
     """Cost map, search graph and components for ``grid``, cached on the occupancy's content.
 
     ``OccupancyGrid`` is a mutable dataclass and callers may edit ``occupied`` in place, so the key is a
@@ -289,13 +296,13 @@ def _search_graph(grid: OccupancyGrid, robot_radius: float, clearance_weight: fl
     """
     occ = np.ascontiguousarray(grid.occupied, dtype=bool)
     key = (hashlib.blake2b(occ.view(np.uint8).data, digest_size=16).digest(), occ.shape, grid.resolution,
-           float(robot_radius), float(clearance_weight), float(clearance_scale_m))
+           float(robot_radius), float(clearance_weight), float(clearance_scale_m), float(keep_m))
     with _graph_cache_lock:
         hit = _graph_cache.get(key)
         if hit is not None:
             _graph_cache.move_to_end(key)
             return hit
-    cm = _cost_map(grid, robot_radius, clearance_weight, clearance_scale_m)
+    cm = _cost_map(grid, robot_radius, clearance_weight, clearance_scale_m, keep_m)
     one_way = _grid_graph(cm, grid.resolution)
     component, _ = ndimage.label(~cm.blocked)  # 4-connected components == reachability without corner cuts
     for a in (*cm, component):
@@ -361,14 +368,16 @@ def _astar_reference(blocked: np.ndarray, mult: np.ndarray, start: tuple, goal: 
 
 
 def plan_path(grid: OccupancyGrid, start_xy, goal_xy, robot_radius: float = BASE_RADIUS_M,
-              clearance_weight: float = 1.0, clearance_scale_m: float = 0.25) -> Path:
+              clearance_weight: float = 1.0, clearance_scale_m: float = 0.25, keep_m: float = 0.0) -> Path:
     """The cheapest collision-free path for a disc base from ``start_xy`` to ``goal_xy`` (map, metres).
 
     Both ends snap to the cells containing them. Raises ``StartInCollision`` / ``GoalInCollision`` when
     an end is outside the map or within ``robot_radius`` of an obstacle, ``NoPathError`` when obstacles
-    separate them. Costs: module docstring; ``clearance_weight=0`` gives the shortest path.
+    separate them. Costs: module docstring; ``clearance_weight=0`` gives the shortest path. ``keep_m``:
+    cells less than that beyond the footprint from an obstacle cost ``KEEP_OUT_COST`` more per metre,
+    so the path passes there only where no way round costs less (the ends may lie in that band).
     """
-    sg = _search_graph(grid, robot_radius, clearance_weight, clearance_scale_m)
+    sg = _search_graph(grid, robot_radius, clearance_weight, clearance_scale_m, keep_m)
     s = _endpoint_cell(grid, sg.cm, start_xy, robot_radius, StartInCollision)
     g = _endpoint_cell(grid, sg.cm, goal_xy, robot_radius, GoalInCollision)
     nx = grid.shape[1]
@@ -393,6 +402,16 @@ def plan_path(grid: OccupancyGrid, start_xy, goal_xy, robot_radius: float = BASE
         flat.append(int(pred[flat[-1]]))
     cells = np.stack(np.divmod(np.array(flat[::-1], np.int64), nx), axis=1)
     return Path(grid.cell_to_world(cells), cells, cost)
+
+
+def plan_base_path(grid: OccupancyGrid, start_xy, goal_xy, robot_radius: float = BASE_RADIUS_M) -> Path:
+    """The path a localised base drives: ``plan_path`` keeping out of a band of :data:`PATH_MARGIN_M`
+    plus half a cell beyond the footprint where it can (an occupied cell is an obstacle at its centre,
+    and the obstacle's face may be half a cell nearer), simplified with the same margin
+    (``simplify_path``). The runner and the simulated base's own navigation both drive it."""
+    keep = PATH_MARGIN_M + 0.5 * grid.resolution
+    path = plan_path(grid, start_xy, goal_xy, robot_radius, keep_m=keep)
+    return simplify_path(path, grid, robot_radius, margin_m=keep)
 
 
 def _segment_cells(a: np.ndarray, b: np.ndarray) -> np.ndarray:

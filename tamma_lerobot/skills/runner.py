@@ -6,7 +6,7 @@ simulator's ground truth: an upper bound, never a perception result), for the Ta
 (``world`` is what perception estimated, ``robot`` the observation-driven proxy) and for the real
 mobile Panda. It uses only the robot's commands and state (``interfaces.MobileManipulator``):
 
-- navigation: ``choose_base_goal`` on the world's occupancy grid, ``plan_path`` + ``simplify_path``,
+- navigation: ``choose_base_goal`` on the world's occupancy grid, ``plan_base_path``,
   and ``WaypointFollower`` driving the base through ``set_base_velocity`` one control period at a
   time, its commands ramped (gently while it carries something held by friction only);
 - arm: ``PandaPlanner`` with the world's collision shapes mirrored into the arm frame (tables,
@@ -33,14 +33,7 @@ from tamma_lerobot.geometry.transforms import rot_z, trans, yaw_of
 from tamma_lerobot.planning import grasps as G
 from tamma_lerobot.planning.arm import PandaPlanner, PlanningFailed, UnreachablePose
 from tamma_lerobot.planning.ik import IKError
-from tamma_lerobot.planning.navigation import (
-    PATH_MARGIN_M,
-    NavigationError,
-    WaypointFollower,
-    choose_base_goal,
-    plan_path,
-    simplify_path,
-)
+from tamma_lerobot.planning.navigation import NavigationError, WaypointFollower, choose_base_goal, plan_base_path
 from tamma_lerobot.robots.mobile_panda import assets, geometry
 from tamma_lerobot.robots.mobile_panda.wrist_camera import cam_to_tcp_target, held_in_view, look_poses
 from tamma_lerobot.vocabulary import LONG_TASK, POUR_SUCCESS_ML, SMALL_CATEGORIES, TASK_KINDS, Task
@@ -293,7 +286,7 @@ class TaskRunner:
             raise err
         grid = self.base_map()
         try:
-            path = simplify_path(plan_path(grid, pose[:2], goal[:2]), grid, margin_m=PATH_MARGIN_M)
+            path = plan_base_path(grid, pose[:2], goal[:2])
         except NavigationError as err:
             raise SkillFailure("navigate", what, str(err)) from err
         self._log("navigate", f"{what}: to {np.round(goal, 2).tolist()} ({path.length_m:.2f} m)")

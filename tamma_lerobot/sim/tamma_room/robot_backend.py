@@ -14,7 +14,7 @@ import numpy as np
 from tamma_lerobot import rig as rigs
 from tamma_lerobot.geometry.transforms import wrap_angle
 from tamma_lerobot.geometry.pointcloud import PinholeIntrinsics
-from tamma_lerobot.planning.navigation import PATH_MARGIN_M, NavigationError, WaypointFollower, plan_path, simplify_path
+from tamma_lerobot.planning.navigation import NavigationError, WaypointFollower, plan_base_path
 from tamma_lerobot.robots.mobile_panda.backends import (
     MobileBackend,
     MobilePandaSetupError,
@@ -122,14 +122,13 @@ class SimMobileBackend(MobileBackend):
             return  # the same goal: keep following
         pose = self._s().base_pose()
         try:
-            path = plan_path(self.base_map(), pose[:2], goal[:2])
+            path = plan_base_path(self.base_map(), pose[:2], goal[:2])
         except NavigationError as err:
             self._goal_status = "failed"
             raise NavigationGoalFailed(f"navigation goal ({x:.2f}, {y:.2f}) refused: {err}") from err
         self._goal = goal
         grid = self.base_map()
-        self._follower = WaypointFollower(simplify_path(path, grid, margin_m=PATH_MARGIN_M), grid,
-                                          goal_yaw=goal[2])
+        self._follower = WaypointFollower(path, grid, goal_yaw=goal[2])
         self._goal_status = "moving"
 
     def advance(self) -> None:

@@ -324,3 +324,42 @@ def test_diffusion_loads_a_tiny_local_pipeline(tmp_path):
     np.testing.assert_array_equal(out[noisy > 0], noisy[noisy > 0])
     with pytest.raises(DepthCompletionError, match="rgb"):
         comp.complete(noisy)
+
+
+def test_a_depth_hole_is_fitted_without_the_sensor_s_dropout_band(room):
+    """A glass bottle seen as a depth hole: the hole holds the bottle and the D435's band around it
+    (edge holes both sides of the discontinuity, the stereo shadow on its left). A template fitted to
+    the whole hole came out ~30 % wide (dev pour room 402: a 67 mm bottle estimated 87 mm, so no grasp
+    fitted it); with ``mask_kind="depth_hole"`` the band is taken off before the fit."""
+    import cv2
+
+    from tamma_lerobot.sim.tamma_room.sensor_noise import material_mask, noisy_depth
+
+    sim, gt = room
+    f, intr = _view(room, "bottle")
+    # the scan's resolution (320x240), where the band is a larger share of the bottle
+    rgb = cv2.resize(f["rgb"], (320, 240), interpolation=cv2.INTER_AREA)
+    f2 = {**f, "depth": cv2.resize(f["depth"], (320, 240), interpolation=cv2.INTER_NEAREST), "rgb": rgb,
+          "intrinsics": {**f["intrinsics"], "fx": intr.fx / 2, "fy": intr.fy / 2, "cx": intr.cx / 2,
+                         "cy": intr.cy / 2, "width": 320, "height": 240}}
+    intr2 = PinholeIntrinsics.from_dict(f2["intrinsics"])
+    noisy = noisy_depth(sim, f2, np.random.default_rng(2), transparent={"bottle": 1.0})
+    obj = cv2.resize(material_mask(sim, f["T_map_cam"], ["bottle"]).astype(np.uint8), (320, 240),
+                     interpolation=cv2.INTER_NEAREST).astype(bool)
+    near = cv2.dilate(obj.astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
+    _, lab = cv2.connectedComponents(((noisy == 0) & near).astype(np.uint8))
+    hole = lab == np.bincount(lab[obj & (lab > 0)]).argmax()
+    assert hole.sum() > 1.2 * obj.sum()  # the hole is wider than the bottle
+    width = float(gt["bottle"]["size"][0])
+    got = {}
+    for kind in ("object", "depth_hole"):
+        sp = ShapePriorCompleter()
+        sp.complete(noisy, rgb=rgb, mask=hole, intrinsics=intr2, T_map_cam=f2["T_map_cam"], category="bottle",
+                    mask_kind=kind)
+        assert "fallback" not in sp.last_report, sp.last_report
+        got[kind] = sp.last_report["size"][0]
+    assert got["object"] > 1.12 * width, (got, width)  # the band taken for glass
+    assert abs(got["depth_hole"] - width) < 0.08 * width, (got, width)
+    with pytest.raises(DepthCompletionError, match="mask_kind"):
+        ShapePriorCompleter().complete(noisy, mask=hole, intrinsics=intr2, T_map_cam=f2["T_map_cam"],
+                                       category="bottle", mask_kind="hole")

@@ -1,7 +1,7 @@
 """Depth completion for TaMMa's wrist depth: fill the holes of a D435-like depth image.
 
-``DepthCompleter.complete(depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None)
--> depth_m`` (float32 metres, 0 = no depth on input; the output has no holes where a backend could fill
+``DepthCompleter.complete(depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None,
+mask_kind="object") -> depth_m`` (float32 metres, 0 = no depth on input; the output has no holes where a backend could fill
 them). Measured pixels are kept as they are unless a backend says otherwise. Backends, honestly named:
 
 - ``ClassicalCompleter``: fast (tens of ms) classical filling, two methods. ``stereo_scanline``
@@ -109,9 +109,16 @@ class DepthCompleter(ABC):
 
     @abstractmethod
     def complete(
-        self, depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None
+        self, depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None, mask_kind="object"
     ) -> np.ndarray:
-        """Completed depth (float32 metres, (H, W))."""
+        """Completed depth (float32 metres, (H, W)). ``mask_kind``: ``"object"`` (the mask is the
+        object's pixels) or ``"depth_hole"`` (a hole in the depth: the object's pixels and the sensor's
+        dropout band around them; only a backend that fits the mask's outline uses it)."""
+
+
+#: pixels a D435-like sensor loses on each side of a depth discontinuity (the simulated model's one
+#: pixel either side, dilated by one: ``sim.arx5_desk.noise``'s ``edge_dilate_px``)
+EDGE_BAND_PX = 2
 
 
 # ---- classical ------------------------------------------------------------------------------
@@ -164,7 +171,7 @@ class ClassicalCompleter(DepthCompleter):
         self.max_depth_m = float(max_depth_m)
 
     def complete(
-        self, depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None
+        self, depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None, mask_kind="object"
     ) -> np.ndarray:
         t0 = time.perf_counter()
         d = check_depth(depth_m, rgb=rgb, mask=mask, intrinsics=intrinsics, T_map_cam=T_map_cam)
@@ -338,10 +345,17 @@ class ShapePriorCompleter(DepthCompleter):
         on_failure: str = "classical",
         max_evals: int = 160,
         n_yaw_starts: int = 4,
+        edge_band_px: int = EDGE_BAND_PX,
+        stereo_baseline_m: float = 0.05,
     ):
         super().__init__()
         if on_failure not in ("classical", "raise"):
             raise DepthCompletionError(f"on_failure={on_failure!r}: use 'classical' or 'raise'")
+        if edge_band_px < 0 or stereo_baseline_m < 0:
+            raise DepthCompletionError(f"edge_band_px={edge_band_px}, stereo_baseline_m={stereo_baseline_m}: "
+                                       "both must be >= 0 (0 turns that correction off)")
+        self.edge_band_px = int(edge_band_px)
+        self.stereo_baseline_m = float(stereo_baseline_m)
         self.stride = int(stride)
         self.min_iou = float(min_iou)
         self.keep_measured = bool(keep_measured)
@@ -371,7 +385,7 @@ class ShapePriorCompleter(DepthCompleter):
         return out
 
     def complete(
-        self, depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None
+        self, depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None, mask_kind="object"
     ) -> np.ndarray:
         import cv2
 
@@ -419,7 +433,14 @@ class ShapePriorCompleter(DepthCompleter):
             return self._fail(f"no support plane around the mask ({e})", out, report)
         if plane[3] < 0:  # the camera must lie on the plane's upper side
             return self._fail("the support plane's upper side faces away from the camera", out, report)
-        fit = self._fit(d, m, intrinsics, plane, category)
+        if mask_kind not in ("object", "depth_hole"):
+            raise DepthCompletionError(f"mask_kind={mask_kind!r}: use 'object' or 'depth_hole'")
+        sil = self._hole_silhouette(m, d, intrinsics, plane) if mask_kind == "depth_hole" else m
+        report["silhouette_px"] = int(sil.sum())
+        if sil.sum() < 20:
+            return self._fail(f"the depth hole leaves {int(sil.sum())} pixels once its dropout band is taken off "
+                              "(need 20): too small or too far to complete", out, report)
+        fit = self._fit(d, sil, intrinsics, plane, category)
         report.update({k: fit[k] for k in ("iou", "params", "n_evals")})
         report["plane_cam"] = plane
         if fit["iou"] < self.min_iou:
@@ -453,6 +474,44 @@ class ShapePriorCompleter(DepthCompleter):
         report["time_s"] = time.perf_counter() - t0
         self.last_report = report
         return fill.astype(np.float32)
+
+    def _hole_silhouette(self, m: np.ndarray, d: np.ndarray, intr, plane) -> np.ndarray:
+        """The object's silhouette inside a depth-hole mask: the hole less the D435's dropout band
+        around a depth discontinuity (``edge_band_px`` on the sides and the top; not at the foot, which
+        meets its support without a depth step) and, on its left, the stereo
+        shadow: background just left of a nearer object is hidden from the right imager over the
+        disparity difference ``fx * baseline * (1 / z_object - 1 / z_background)`` pixels, with the
+        object at its footprint's front edge (the mask's ray-plane hit nearest the camera) and the
+        background the measured depth just left of each row. A template fitted to the whole hole comes
+        out ~30 % wide (a 66 mm glass bottle: 84 mm at 320x240, 70 mm without the band; test)."""
+        import cv2
+
+        k = self.edge_band_px
+        sil = m.copy()
+        ys, xs = np.nonzero(m)
+        if k:  # the sides and the top; the foot stands on the support, with no depth step to lose there
+            sil = cv2.erode(m.astype(np.uint8), np.ones((1, 2 * k + 1), np.uint8)).astype(bool)
+            for u in np.unique(xs):
+                sil[ys[xs == u].min():ys[xs == u].min() + k, u] = False
+        if self.stereo_baseline_m <= 0:
+            return sil
+        rays = _rays(intr, ys.astype(float), xs.astype(float))
+        denom = rays @ plane[:3]
+        ok = denom < -1e-6
+        if not ok.any():
+            return sil
+        z_obj = float(np.min(-plane[3] / denom[ok]))  # camera z of the nearest plane hit (rays have z = 1)
+        fxb = float(intr.fx) * self.stereo_baseline_m
+        for v in np.unique(ys):
+            u0 = int(xs[ys == v].min())
+            left = d[v, max(0, u0 - 8):u0]
+            left = left[left > 0]
+            if not len(left):
+                continue
+            n = int(round(fxb * (1.0 / z_obj - 1.0 / float(np.median(left)))))
+            if n > k:
+                sil[v, u0:u0 + n] = False
+        return sil
 
     # ---- silhouette fit
     def _render(self, x, ctx, v, u) -> np.ndarray:
@@ -676,7 +735,7 @@ class DiffusionDepthCompleter(DepthCompleter):
         return np.asarray(pred, np.float64).reshape(img.shape[0], img.shape[1])
 
     def complete(
-        self, depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None
+        self, depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None, mask_kind="object"
     ) -> np.ndarray:
         import cv2
 

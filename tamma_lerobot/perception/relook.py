@@ -211,7 +211,7 @@ def _complete_hole_near(view, depth: np.ndarray, category: str, colour: str | No
         one = RGBDView(probe.rgb, depth.copy(), T, intr)  # complete_depth_holes fills in place
         completer.last_report = {}
         as_believed = ViewSegmentation([dataclasses.replace(m, category=category)], [])  # not its shape guess
-        fills = complete_depth_holes([one], [as_believed], completer, min_iou=HOLE_MIN_IOU)
+        fills = complete_depth_holes([one], [as_believed], completer, min_iou=HOLE_MIN_IOU, mask_kind="depth_hole")
         rep = completer.last_report
         if not fills:
             # the acceptance rule's own terms (the completer's fallback names its lower min_iou)

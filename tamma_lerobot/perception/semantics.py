@@ -882,10 +882,15 @@ def apply_registration(views, registration: dict) -> int:
 HOLE_MIN_IOU = 0.6
 
 
-def complete_depth_holes(views, segmentations, completer, min_iou: float = HOLE_MIN_IOU) -> list:
+def complete_depth_holes(views, segmentations, completer, min_iou: float = HOLE_MIN_IOU,
+                         mask_kind: str = "object") -> list:
     """Fill the masks flagged ``meta["depth_hole"]`` (objects the camera returned no depth on: glass,
     polished metal) in their views' depth with ``completer`` (``depth_completion``: the shape prior
-    fits the mask's category template standing on the support around it). Modifies ``view.depth``
+    fits the mask's category template standing on the support around it). ``mask_kind="depth_hole"``
+    fits the template to the hole less the sensor's dropout band (the wrist look does); the scan's
+    fusion keeps ``"object"``: with the band taken off, dev room 103's glass bottle no longer fused
+    into one instance across its table's views (its narrower per-view fits did not match up; not yet
+    followed), so its size stays the whole hole's, ~30 % wide. Modifies ``view.depth``
     in place, only inside those masks and only where it was missing; returns the fills
     ``(view index, flat indices, metres)``. A completion that fails, falls back to a plain hole fill,
     or whose template silhouette matches the mask with an IoU below ``min_iou`` (a mask the image
@@ -900,7 +905,7 @@ def complete_depth_holes(views, segmentations, completer, min_iou: float = HOLE_
             d = np.asarray(view.depth, np.float32)
             try:
                 new = completer.complete(d, rgb=view.rgb, mask=m.mask, intrinsics=view.intrinsics,
-                                         T_map_cam=view.T_map_cam, category=m.category)
+                                         T_map_cam=view.T_map_cam, category=m.category, mask_kind=mask_kind)
             except Exception as err:  # noqa: BLE001 - keep the measured depth
                 logging.getLogger(__name__).info("completing a %s depth hole in view %d failed: %s", m.category, vi, err)
                 continue

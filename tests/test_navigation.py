@@ -298,7 +298,7 @@ def test_a_base_path_keeps_out_of_the_localisation_band_where_a_way_round_exists
     shook the carried bottle out. A base path keeps twice the localisation error plus half a cell
     (an obstacle's face may lie half a cell nearer than its cell's centre) where a way round exists,
     and still takes a passage that has none."""
-    keep = navigation.PATH_MARGIN_M + 0.5 * 0.05
+    keep = navigation.PATH_MARGIN_M + 0.5 * 0.05  # 3 sigma of the localisation error and half a cell
     # a wall with a doorway one cell wider than the base on the straight line, a wide one 2 m aside
     w = 2 * R + 0.06
     g = _grid(120, 100, boxes=[(2.9, 0.0, 3.1, 1.5 - w / 2), (2.9, 1.5 + w / 2, 3.1, 2.9), (2.9, 4.1, 3.1, 5.0)])
@@ -315,6 +315,23 @@ def test_a_base_path_keeps_out_of_the_localisation_band_where_a_way_round_exists
     assert _obstacle_distance(door, _dense_samples(through.xy)).min() >= R - 0.005
     with pytest.raises(ValueError, match="keep_m"):
         plan_path(g, start, goal, keep_m=-0.01)
+
+
+def test_a_shortcut_keeps_the_margin_far_from_where_the_path_started_close():
+    """Dev tidy-up room 507: the base left a table 5 cm beyond its footprint, and the shortcut from
+    there, allowed that 5 cm because the grid path had it at its start, passed a box 2 m on at 5 cm
+    where the grid path had kept 0.45 m; the base's drift took it into the box. Each cell of a
+    shortcut now keeps the margin or what the grid path had nearest it."""
+    g = _grid(140, 80, boxes=[(0.0, 0.0, 0.6, 1.0), (2.5, 1.45, 2.9, 1.85)])  # a table, a box
+    start, goal, margin = (0.95, 0.5), (6.5, 2.2), 0.1
+    raw = plan_path(g, start, goal, keep_m=margin)
+    short = simplify_path(raw, g, margin_m=margin)
+    xy = _dense_samples(short.xy)
+    d = _obstacle_distance(g, xy) - R
+    far = xy[:, 0] > 1.5  # beyond the table
+    assert float(d[~far].min()) < margin  # it starts close, where the grid path did
+    assert float(d[far].min()) >= margin - 0.005, float(d[far].min())  # and keeps the margin past the box
+    assert len(short) < len(raw) // 4
 
 
 def test_no_corner_cutting_between_diagonal_obstacles():

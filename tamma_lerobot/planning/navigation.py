@@ -68,10 +68,11 @@ from tamma_lerobot.robots.mobile_panda.geometry import (
     T_BASE_ARM,
 )
 
-#: what a base path keeps beyond the footprint from obstacles wherever it can (``plan_path(keep_m=)``,
-#: and ``simplify_path(margin_m=)`` where the grid path did): twice the base's localisation error (1
-#: sigma per axis)
-PATH_MARGIN_M = 2.0 * BASE_LOCALISATION_SIGMA_M
+#: what a base path keeps beyond the footprint from obstacles wherever it can (``plan_base_path``:
+#: ``plan_path(keep_m=)``, and ``simplify_path(margin_m=)`` where the grid path did): three times the
+#: base's localisation error (1 sigma per axis). Twice it was not enough: on dev tidy-up room 507 the
+#: base stood 6 cm off a path 5 cm beyond its footprint from a box, and touched it
+PATH_MARGIN_M = 3.0 * BASE_LOCALISATION_SIGMA_M
 #: the extra cost factor of a step inside ``plan_path``'s keep-out band: 10 m of detour are worth 1 m
 #: less beside an obstacle (dev pour room 408: a path 1 cm beyond the footprint, as planned, touched a
 #: box, and the jolt shook a carried bottle out of the fingers)
@@ -447,8 +448,8 @@ def simplify_path(path: Path, grid: OccupancyGrid, robot_radius: float = BASE_RA
     """Line-of-sight shortcutting: from each kept waypoint, skip ahead to a far path cell whose straight
     line from it touches no blocked cell of the inflated grid. Fewer, longer segments for
     ``WaypointFollower``. ``margin_m``: a shortcut also keeps ``margin_m`` beyond the radius from
-    every obstacle, or, where the grid path itself passes nearer, the grid path's own clearance over
-    the cells it skips (with 0 the shortcuts hug the inflated obstacles that the clearance cost kept
+    every obstacle, or, where the grid path itself passes nearer, the clearance the grid path had at
+    its cell nearest each of the shortcut's cells (with 0 the shortcuts hug the inflated obstacles that the clearance cost kept
     the grid path away from, and a base that drifts by its localisation error touches them: dev pour
     room 408, a box touched while carrying)."""
     if margin_m < 0:
@@ -465,8 +466,13 @@ def simplify_path(path: Path, grid: OccupancyGrid, robot_radius: float = BASE_RA
             return False
         if margin_m == 0:
             return True
-        need = min(want, float(on_path[i : j + 1].min()))
+        # each cell of the shortcut keeps the margin, or what the grid path had nearest it: the low
+        # clearance where the path leaves a table does not license passing a box 2 m on that near
+        # (dev tidy-up room 507: the grid path ran 0.75 m from a box, its shortcut 0.35 m)
         seg = _segment_cells(cells[i], cells[j])
+        span = cells[i : j + 1].astype(float)
+        d2 = ((seg[:, None, :].astype(float) - span[None]) ** 2).sum(-1)
+        need = np.minimum(want, on_path[i : j + 1][np.argmin(d2, axis=1)])
         return bool((cm.clearance[seg[:, 0], seg[:, 1]] >= need - 1e-9).all())
 
     last = len(cells) - 1

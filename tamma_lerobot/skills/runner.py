@@ -1227,8 +1227,8 @@ class TaskRunner:
         spread = self.position_spread_m(clear_of)
         far = self.free_spots(table, name, near_xy=ahead, keep_m={clear_of: spread}) if spread > 0.0 else spots
         c = np.asarray(o["T_map_obj"], float)[:2, 3]
-        reach = footprint_radius(self.spec(name)) + footprint_radius(self.spec(clear_of)) + spread
-        free = [p for p in far if float(segment_point_distance(xy_arm, c, p)[0]) >= reach]
+        off_line = footprint_radius(self.spec(name)) + footprint_radius(self.spec(clear_of)) + spread
+        free = [p for p in far if float(segment_point_distance(xy_arm, c, p)[0]) >= off_line]
         out = free[:n]
         for p in far + spots:
             if len(out) >= n:

@@ -28,7 +28,9 @@ test before searching). Moving from cell ``a`` to a neighbour ``b`` costs::
 
 with ``step_m`` the resolution, or resolution * sqrt(2) on a diagonal. The cost is a length in
 metres that grows near obstacles, so paths keep to the middle of corridors and doorways; with
-``clearance_weight=0`` it is the path length.
+``clearance_weight=0`` it is the path length. ``keep_m`` adds ``KEEP_OUT_COST`` to ``c`` of the cells
+less than ``keep_m`` beyond the radius from an obstacle: a band the path crosses only where no way
+round costs less (``plan_base_path``: the localisation error's band).
 
 The search is scipy's compiled Dijkstra (``scipy.sparse.csgraph``) over that graph as a sparse matrix
 (``_grid_graph``), built once per grid content and search parameters and cached (``_search_graph``):
@@ -449,8 +451,8 @@ def simplify_path(path: Path, grid: OccupancyGrid, robot_radius: float = BASE_RA
     line from it touches no blocked cell of the inflated grid. Fewer, longer segments for
     ``WaypointFollower``. ``margin_m``: a shortcut also keeps ``margin_m`` beyond the radius from
     every obstacle, or, where the grid path itself passes nearer, the clearance the grid path had at
-    its cell nearest each of the shortcut's cells (with 0 the shortcuts hug the inflated obstacles that the clearance cost kept
-    the grid path away from, and a base that drifts by its localisation error touches them: dev pour
+    its cell nearest each of the shortcut's cells (with 0 the shortcuts hug the inflated obstacles
+    that the clearance cost kept the grid path away from, and a base that drifts by its localisation error touches them: dev pour
     room 408, a box touched while carrying)."""
     if margin_m < 0:
         raise ValueError(f"simplify_path(margin_m={margin_m}): the margin must be >= 0")

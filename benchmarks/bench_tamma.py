@@ -53,6 +53,16 @@ def _commit() -> str | None:
         return None
 
 
+def results_folder(layout, scan_drive: bool, pose_error: bool, appearance_noise: bool, objects: str, split: str,
+                   templates: str, tag) -> str:
+    """The name of the results folder of a setting (``bench_tamma`` for the published table's own,
+    ``bench_tamma_<setting>[_<tag>]`` for any variant of it)."""
+    extra = (([layout] if layout else []) + (["scan_drive"] if scan_drive else []) + (["pose_error"] if pose_error else [])
+             + (["appearance"] if appearance_noise else []) + ([f"families_{split}"] if objects == "families" else [])
+             + ([f"templates_{templates}"] if templates != "catalogue" else []) + ([tag] if tag else []))
+    return "_".join(["bench_tamma", *extra])
+
+
 def resumable(rows: list[dict], a) -> list[dict]:
     """The committed rows a ``--resume`` run extends: episodes ``a.seed``, ``a.seed + 1``... in order,
     at this run's scan resolution (anything else is run again from the start)."""
@@ -336,11 +346,11 @@ def main() -> None:
     for k in ("pose_error", "appearance_noise"):  # what a real robot faces, by default on unseen objects
         if getattr(a, k) is None:
             setattr(a, k, a.objects == "families")
-    extra = (([a.layout] if a.layout else []) + (["scan_drive"] if a.scan_drive else []) + (["pose_error"] if a.pose_error else []) + (["appearance"] if a.appearance_noise else []) + ([f"families_{a.split}"] if a.objects == "families" else [])
-             + ([f"templates_{a.templates}"] if a.templates != "catalogue" else []) + ([a.tag] if a.tag else []))
-    if extra:  # a variant of the setting: its own results folder, never the published table's rows
-        global RESULTS
-        RESULTS = RESULTS.with_name("bench_tamma_" + "_".join(extra))
+    folder = results_folder(a.layout, a.scan_drive, a.pose_error, a.appearance_noise, a.objects, a.split,
+                            a.templates, a.tag)
+    global RESULTS
+    if folder != RESULTS.name:  # a variant of the setting: its own results folder, never the published table's rows
+        RESULTS = RESULTS.with_name(folder)
         a.no_doc = True
     out = Path(a.out).resolve()  # lerobot-eval runs in each task's directory: every path it gets is absolute
     out.mkdir(parents=True, exist_ok=True)

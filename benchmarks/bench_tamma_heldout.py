@@ -30,7 +30,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from bench_tamma import TASKS, VARIANTS, failure_cause
+from bench_tamma import TASKS, VARIANTS, failure_cause, results_folder
 from docsection import cpu_line, write_section
 
 REPO = Path(__file__).resolve().parents[1]
@@ -49,13 +49,11 @@ def chunks(a) -> list[tuple[str, str, int, int]]:
     return out
 
 
-def setting(t: str) -> str:
-    """bench_tamma's results folder name for a chunk's setting (before its tag)."""
-    return "bench_tamma_" + ("" if t == "long" else "tables_3_") + "pose_error_appearance_families_test_templates_family"
-
-
 def chunk_file(a, t: str, v: str, s: int) -> Path:
-    return RESULTS / f"{setting(t)}_{a.tag}_{t}_{v}_{s}" / f"{t}_{v}.jsonl"
+    """Where bench_tamma keeps a chunk's episode lines (its ``results_folder`` for the chunk's run)."""
+    folder = results_folder(None if t == "long" else "tables_3", False, True, True, "families", "test", "family",
+                            f"{a.tag}_{t}_{v}_{s}")
+    return RESULTS / folder / f"{t}_{v}.jsonl"
 
 
 def rows_of(path: Path) -> list[dict]:

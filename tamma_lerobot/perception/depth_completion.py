@@ -1,8 +1,9 @@
 """Depth completion for TaMMa's wrist depth: fill the holes of a D435-like depth image.
 
 ``DepthCompleter.complete(depth_m, rgb=None, mask=None, intrinsics=None, T_map_cam=None, category=None,
-mask_kind="object") -> depth_m`` (float32 metres, 0 = no depth on input; the output has no holes where a backend could fill
-them). Measured pixels are kept as they are unless a backend says otherwise. Backends, honestly named:
+mask_kind="object") -> depth_m`` (float32 metres, 0 = no depth on input; the output has no holes where a
+backend could fill them). Measured pixels are kept as they are unless a backend says otherwise.
+Backends, honestly named:
 
 - ``ClassicalCompleter``: fast (tens of ms) classical filling, two methods. ``stereo_scanline``
   (default): interpolation along the shorter row/column run across each hole, a step at a depth jump,

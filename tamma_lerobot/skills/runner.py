@@ -1220,17 +1220,17 @@ class TaskRunner:
         x, y, yaw = self.robot.base_pose()
         xy_arm = geometry.T_map_arm((x, y, yaw))[:2, 3]
         ahead = xy_arm + 0.45 * np.array([math.cos(yaw), math.sin(yaw)])
-        spots = self.free_spots(table, name, near_xy=ahead)
-        if clear_of is None or clear_of not in self.objects():
-            return spots[:n]
-        o = self.objects()[clear_of]
+        o = self.objects().get(clear_of) if clear_of is not None else None
+        if o is None:
+            return self.free_spots(table, name, near_xy=ahead)[:n]
         spread = self.position_spread_m(clear_of)
-        far = self.free_spots(table, name, near_xy=ahead, keep_m={clear_of: spread}) if spread > 0.0 else spots
+        far = self.free_spots(table, name, near_xy=ahead, keep_m={clear_of: spread})
         c = np.asarray(o["T_map_obj"], float)[:2, 3]
         off_line = footprint_radius(self.spec(name)) + footprint_radius(self.spec(clear_of)) + spread
         free = [p for p in far if float(segment_point_distance(xy_arm, c, p)[0]) >= off_line]
         out = free[:n]
-        for p in far + spots:
+        more = far + (self.free_spots(table, name, near_xy=ahead) if spread > 0.0 and len(far) < n else [])
+        for p in more:  # the far spots on the camera's line next, then (only where they run out) the usual ones
             if len(out) >= n:
                 break
             if not any(np.allclose(p, q) for q in out):

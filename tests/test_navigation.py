@@ -19,6 +19,7 @@ from tamma_lerobot.planning.navigation import (
     NoPathError,
     NoReachableGoal,
     OccupancyGrid,
+    Path,
     PathBlocked,
     StartInCollision,
     WaypointFollower,
@@ -368,6 +369,23 @@ def test_a_base_stopped_just_inside_the_band_drives_out():
     with pytest.raises(StartInCollision, match="move the base away"):
         plan_path(g, (face - BASE_RADIUS_M + 0.04, 1.5), (0.5, 1.5))
 
+
+
+def test_a_base_believed_deeper_than_the_follower_s_slack_drives_out_and_no_nearer():
+    """Dev stack room 613: after a grasp the base was believed 0.27 m from a table's cell (its stop
+    tolerance and a localisation update), deeper than the follower's slack (the radius less half a
+    cell, 0.275 m), and every step of the path out was refused at the base's own pose: the episode
+    ended stranded. It may now drive while no pose ahead is nearer than it stands; a path that leads
+    nearer is still refused."""
+    g = _grid(80, 60, boxes=[(1.8, 0.0, 4.0, 3.0)])  # the wall's nearest cell centres at x = 1.825
+    p = (1.825 - 0.27, 1.5)
+    away = Path(np.array([p, (0.5, 1.5)]), g.world_to_cell(np.array([p, (0.5, 1.5)])), 1.0)
+    poses, done = _simulate(WaypointFollower(away, g, goal_yaw=None), (*p, math.pi))
+    assert done and np.linalg.norm(poses[-1][:2] - np.array([0.5, 1.5])) < 0.06
+    assert (_obstacle_distance(g, poses[:, :2]) >= 0.27 - 1e-6).all()  # never nearer than it started
+    towards = Path(np.array([p, (p[0] + 0.05, 1.5)]), g.world_to_cell(np.array([p, (p[0] + 0.05, 1.5)])), 1.0)
+    with pytest.raises(PathBlocked, match="inside the 0.30 m base footprint"):
+        WaypointFollower(towards, g, goal_yaw=None).step((*p, 0.0))
 
 def test_planning_errors_say_where_and_what_to_do():
     g = _grid(80, 60, boxes=[(0.8, 0.8, 1.2, 1.2), (2.5, 0.0, 2.6, 3.0)])  # the wall cuts the map in two

@@ -558,7 +558,9 @@ class WaypointFollower:
     rather than drive into an obstacle. The path, not the arc of the current (v, w) held for the
     horizon, is the prediction: the heading correction is transient, and holding it for 0.5 s swings
     the arc 0.1 m off a path that hugs a doorway. The check uses the radius less half a cell: the slack
-    absorbs the map's own quantisation and the follower's tracking error, not a new obstacle.
+    absorbs the map's own quantisation and the follower's tracking error, not a new obstacle. A base
+    that already stands nearer than that to an obstacle may drive as long as no pose ahead is nearer
+    than it is now.
     """
 
     def __init__(self, path: Path, grid: OccupancyGrid, goal_yaw: float | None = None, *,
@@ -671,7 +673,14 @@ class WaypointFollower:
         span = min(float(along[-1]), float(np.linalg.norm(q - p)) + self.max_lin * self.horizon)
         s = np.append(np.arange(0.0, span, 0.5 * self.grid.resolution), span)
         pts = np.stack([np.interp(s, along, ahead[:, 0]), np.interp(s, along, ahead[:, 1])], axis=1)
-        hit = footprint_hit(self.grid, pts, self.robot_radius - 0.5 * self.grid.resolution)
+        r = self.robot_radius - 0.5 * self.grid.resolution
+        # a base that already stands nearer than that (its stop tolerance, its localisation's update: dev
+        # stack room 613, believed 0.27 m from a table after a grasp) may drive on as long as it gets no
+        # nearer: stopping there would strand it, and its plan leads out
+        occ = _occupied_centres_near(self.grid, p[None], r)
+        if len(occ):
+            r = min(r, float(np.linalg.norm(occ - p, axis=1).min()) - 1e-6)
+        hit = footprint_hit(self.grid, pts, r)
         if hit is not None:
             i, obstacle = hit
             raise PathBlocked(f"obstacle at {_xy_str(obstacle)} is inside the {self.robot_radius:.2f} m base "

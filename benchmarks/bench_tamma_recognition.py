@@ -131,7 +131,8 @@ def one_room(seed: int, a, cache: Path) -> dict:
     rig = f"bench_recognition_{seed}"
     env = TammaRoomEnv(task=getattr(a, "task", "pick_place"), layout=a.layout, width=160, height=120, scan_views=a.scan_views,
                        room_views=0, noise=a.noise, rig=rig, scan_width=a.width, scan_height=a.height,
-                       objects="families", object_split=a.split, appearance_noise=a.appearance_noise)
+                       objects="families", object_split=a.split, appearance_noise=a.appearance_noise,
+                       pose_error=getattr(a, "pose_error", False))
     try:
         env.reset(seed=seed)
         if a.recolour:
@@ -150,7 +151,8 @@ def one_room(seed: int, a, cache: Path) -> dict:
         secs = time.perf_counter() - t
         insts = [*p.semantics.instances, *getattr(p.semantics, "tentative", [])]
         return {"seed": seed, "split": a.split, "layout": a.layout, "noise": a.noise,
-                "appearance_noise": a.appearance_noise, "resolution": f"{a.width}x{a.height}",
+                "appearance_noise": a.appearance_noise, "pose_error": getattr(a, "pose_error", False),
+                "task": getattr(a, "task", "pick_place"), "resolution": f"{a.width}x{a.height}",
                 "scan_views": a.scan_views, "commit": a.commit, "tag": a.tag, "recolour": a.recolour, "perception_s": round(secs, 1),
                 "n_instances": len(insts), "objects": match(gt, insts, a.tolerance, p.semantics)}
     finally:
@@ -177,7 +179,11 @@ def table(rows: list[dict]) -> str:
              "5 cm, one to one); its name is right when the instance's colour and category (a toy's kind) are the "
              "object's. Generated rooms with object families, D435-like noise, 12 scan views per table at 320x240, "
              "the policy's classical segmenter, shape-prior depth completion, registration and fusion. "
-             f"Machine: {cpu_line()}. A *chart* run paints every object one colour (`--recolour`: train shapes, "
+             f"Machine: {cpu_line()}. A *pose-error* run (`--pose-error`) scans with the "
+             "poses the policy gets in `bench_tamma.py` (the base's drifting localisation and the hand-eye "
+             "calibration's errors), in the rooms of its `--task`; its *true-poses* twin scans the same rooms with the "
+             "true poses; both with `--appearance-noise` (the other runs: true poses, no appearance noise). "
+             "A *chart* run paints every object one colour (`--recolour`: train shapes, "
              "dev rooms), so its query column is no measure (most objects share their name). Runs of one name are the "
              "same rooms at successive code: *-before* without this work's changes, *-achromatic* with the "
              "orientation-aware white, grey and black, *-sides* and the side hues, *-categories* and the "
@@ -253,6 +259,10 @@ def main() -> None:
     ap.add_argument("--scan-views", type=int, default=12)
     ap.add_argument("--clean", dest="noise", action="store_false")
     ap.add_argument("--appearance-noise", action="store_true")
+    ap.add_argument("--pose-error", action="store_true",
+                    help="the scan views' poses as the policy gets them in bench_tamma: with the base's drifting "
+                         "localisation error and the hand-eye calibration's (the simulator keeps the truth)")
+    ap.add_argument("--task", default="pick_place", help="the task whose room each seed builds (rooms differ by task)")
     ap.add_argument("--tolerance", type=float, default=0.05)
     ap.add_argument("--recolour", default=None, metavar="COLOUR",
                     help="a colour chart: paint every object this palette colour (its own-coloured parts)")

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -379,3 +380,55 @@ def test_a_pour_s_set_down_tries_the_pouring_station_before_driving():
     assert r._set_down_to_look("bottle", "cup")
     assert calls == [(0.0, False), (1.0, False), (2.0, False), (3.0, False), (0.0, True), (1.0, True)]
     assert r.looked == ["cup"]
+
+
+def test_a_new_base_pose_keeps_the_arm_s_reach_for_where_the_look_may_find_the_object():
+    """Dev stack room 613: the base drove to a pose 0.88 m from the cube to stack on, from which the
+    placement was just reachable for the believed cube; the look there found it 21 mm farther, and no
+    placement was left. A new base pose is first sought from which the solution holds also with the
+    object its position spread farther away; only where none does, one that holds for the belief."""
+    from tamma_lerobot.skills import SkillFailure
+    from tamma_lerobot.skills.runner import TaskRunner
+
+    point = np.array([0.0, 0.0, 0.7])
+    reach = 0.8  # the arm's reach in this probe, from the base's centre
+
+    class Probe(TaskRunner):
+        def __init__(self, candidates, spread):
+            self.candidates, self.spread, self.held, self.driven, self.logged = candidates, spread, None, [], []
+            self.pose = (3.0, 0.0, math.pi)
+
+        def navigate_to_reach(self, p, feasible=None, what=None, avoid=(), stay=None):
+            if (stay or feasible)(self.pose) and np.hypot(*(np.asarray(p[:2]) - self.pose[:2])) < 1.0:
+                return self.pose
+            for c in self.candidates:  # base_pose_for's order: the first that passes
+                if feasible(c):
+                    self.driven.append(c)
+                    self.pose = c
+                    return c
+            err = SkillFailure("navigate", what, "no base pose from which the arm can do it")
+            err.arm_check = True
+            raise err
+
+        def position_spread_m(self, name):
+            assert name == "cube"
+            return self.spread
+
+        def _log(self, stage, msg):
+            self.logged.append(msg)
+
+    def solve(p, n):
+        return [1] if p is None or np.hypot(*(point[:2] - np.asarray(p[:2]))) <= reach else []
+
+    far, near = (0.78, 0.0, math.pi), (0.0, 0.55, -math.pi / 2)
+    for spread, candidates, chosen in ((0.113, [far, near], near), (0.0, [far, near], far), (0.113, [far], far)):
+        r = Probe(candidates, spread)
+        assert r._reach(point, solve, 1, "held", "place_plan", "no reachable placement", about="cube") == [1]
+        assert r.driven == [chosen], (spread, candidates, r.driven)
+    r = Probe([far, near], 0.113)
+    r.pose = far  # already standing where the belief is reachable: it stays
+    r._reach(point, solve, 1, "held", "place_plan", "no reachable placement", about="cube")
+    assert r.driven == []
+    r = Probe([(1.5, 0.0, math.pi)], 0.113)  # nothing reaches it: the stage's error, from any base pose
+    with pytest.raises(SkillFailure, match="no reachable placement from any base pose"):
+        r._reach(point, solve, 1, "held", "place_plan", "no reachable placement", about="cube")

@@ -51,6 +51,10 @@ POUR_SLIP_M = 0.01
 # a placed object is let go this high above its support: the grasp is known to a few mm (objects
 # slide in the fingers), and pressing it down would push it into (or through) a thin support
 PLACE_CLEARANCE_M = 0.006
+# how far above its place the held object is brought before going straight down: the first where it
+# can, the shorter one where the arm cannot reach that high (dev stack room 613: a cube to stack on
+# 0.75 m from the arm's mount across a wide table, the pre-place out of reach from every base pose)
+PLACE_APPROACH_M = (0.08, 0.04)
 READY_Q = np.array(assets.READY_Q, float)
 # base limits (m/s^2, rad/s^2, m/s, rad/s): the simulated base changes its velocity at once, so the
 # runner ramps the commands, gently while it carries something held by friction only
@@ -267,15 +271,17 @@ class TaskRunner:
             tried.append(f"pose {np.round(cand, 2).tolist()} fails the arm check")
         return None, tried, seen
 
-    def navigate_to_reach(self, point_xyz, feasible=None, what: str | None = None, avoid=()
+    def navigate_to_reach(self, point_xyz, feasible=None, what: str | None = None, avoid=(), stay=None
                           ) -> tuple[float, float, float]:
         """Drive the base to a pose from which the arm reaches ``point_xyz`` (map) (``base_pose_for``:
-        ``feasible`` vets each candidate, poses near one in ``avoid`` are skipped). Returns the
+        ``feasible`` vets each candidate, poses near one in ``avoid`` are skipped); ``stay`` (default
+        ``feasible``) vets the pose the base stands at, which it keeps if that passes. Returns the
         reached base pose."""
         point = np.asarray(point_xyz, float)
         pose = self.robot.base_pose()
-        if (feasible is not None and not _near_any(pose, avoid) and float(np.hypot(*(point[:2] - pose[:2]))) < 1.0
-                and feasible(pose)):
+        stay = feasible if stay is None else stay
+        if (stay is not None and not _near_any(pose, avoid) and float(np.hypot(*(point[:2] - pose[:2]))) < 1.0
+                and stay(pose)):
             self._log("navigate", f"{what}: already in reach at {np.round(pose, 2).tolist()}")
             return pose
         goal, tried, seen = self.base_pose_for(point, feasible, avoid)
@@ -317,14 +323,38 @@ class TaskRunner:
         goal, tried, _ = self.base_pose_for(top, ok)
         return None if goal is not None else f"no base pose from which the hand reaches above {name}: " + "; ".join(tried)
 
-    def _reach(self, point, solve, n: int, what: str, stage: str, message: str, tries: int = 3):
+    def _reach(self, point, solve, n: int, what: str, stage: str, message: str, tries: int = 3,
+               about: str | None = None):
         """Drive where ``solve(base_pose, 1)`` finds an arm solution, then ``solve(None, n)`` from the
         pose reached (the held object re-measured first). The base stops within 2 cm of the goal; when
-        that is enough to lose the solution, another base pose is tried."""
+        that is enough to lose the solution, another base pose is tried. ``about``: the object whose
+        believed pose the solutions depend on; a new base pose is first sought from which they hold
+        also with that object its ``position_spread_m`` farther away (where the look at the station may
+        find it), and only where none exists one from which they hold for the belief (dev stack room
+        613: the base stood 0.88 m from the cube to stack on, the look found it 21 mm farther, and no
+        placement was left from there)."""
+        point = np.asarray(point, float)
+        spread = self.position_spread_m(about) if about is not None else 0.0
+
+        def farther(p):  # the base moved back by the spread: the point that much farther from the arm
+            d = point[:2] - np.asarray(p[:2], float)
+            u = d / max(float(np.linalg.norm(d)), 1e-9)
+            return (float(p[0] - spread * u[0]), float(p[1] - spread * u[1]), float(p[2]))
+
+        plain = lambda p: bool(solve(p, 1))  # noqa: E731
+        robust = lambda p: plain(p) and bool(solve(farther(p), 1))  # noqa: E731
         avoid = []
         for _ in range(tries):
             try:
-                self.navigate_to_reach(point, lambda p: bool(solve(p, 1)), what, avoid=avoid)
+                if spread > 0:
+                    try:
+                        self.navigate_to_reach(point, robust, what, avoid=avoid, stay=plain)
+                    except SkillFailure as err:
+                        if not getattr(err, "arm_check", False):
+                            raise
+                        self.navigate_to_reach(point, plain, what, avoid=avoid)
+                else:
+                    self.navigate_to_reach(point, plain, what, avoid=avoid)
             except SkillFailure as err:
                 if getattr(err, "arm_check", False):  # an arm failure: name it by its stage
                     raise SkillFailure(stage, what, f"{message} from any base pose: {err.reason}") from err
@@ -439,14 +469,14 @@ class TaskRunner:
             return None, err.reason
         return frame, why
 
-    def _solve_again(self, point, solve, n: int, what: str, stage: str, message: str):
+    def _solve_again(self, point, solve, n: int, what: str, stage: str, message: str, about: str | None = None):
         """After a look moved the pose: the arm solutions from where the base stands, or, when none is
         left, drive again (``_reach``)."""
         sols = solve(None, n)
         if sols:
             return sols
         self._log(stage, f"{what}: nothing plannable from here after the look, driving again")
-        return self._reach(point, solve, n, what, stage, message)
+        return self._reach(point, solve, n, what, stage, message, about=about)
 
     # ---- the planner's mirror of the scene ---------------------------------------------------------
     def _T_arm_map(self, base_pose=None) -> np.ndarray:
@@ -643,10 +673,10 @@ class TaskRunner:
         self._home(name)
         solve = lambda p, n: self._rank(name, p, n, purpose)  # noqa: E731
         ranked = self._reach(o["centre"], solve, self.max_grasps, name, "grasp_plan",
-                             "no reachable, collision-free grasp")
+                             "no reachable, collision-free grasp", about=name)
         if self._look(name, "grasp"):
             ranked = self._solve_again(self.objects()[name]["centre"], solve, self.max_grasps, name, "grasp_plan",
-                                       "no reachable, collision-free grasp")
+                                       "no reachable, collision-free grasp", about=name)
         pl = self.planner
         tried: list[str] = []
         for attempt in range(1 + self.grasp_retries):
@@ -920,15 +950,23 @@ class TaskRunner:
         return min(self.held.width_m + 0.015, geometry.GRIPPER_MAX_WIDTH_M)
 
     def _place_solutions(self, goals, base_pose=None, max_results: int = 1, detailed=()):
-        """IK-feasible (pre-place, place) joint pairs for the candidate object poses."""
-        pl = self.planner
+        """IK-feasible (pre-place, place) joint pairs for the candidate object poses, approached from
+        ``PLACE_APPROACH_M[0]`` above, or where none is, from the shorter approaches after it."""
         self._mirror(base_pose, detailed=detailed)
         T_am = self._T_arm_map(base_pose)
         q_seed = self.robot.arm_q()
         held = self.objects()[self.held.name]
         out = []
+        for approach in PLACE_APPROACH_M:
+            self._place_solutions_at(goals, T_am, q_seed, held, approach, max_results, detailed, out)
+            if out:
+                break
+        return sorted(out, key=lambda s: s[0])
+
+    def _place_solutions_at(self, goals, T_am, q_seed, held, approach_m, max_results, detailed, out) -> None:
+        pl = self.planner
         for T_map_obj in goals:
-            poses = G.place_tcp_poses(T_am @ T_map_obj, self.held.grasp, approach_m=0.08)
+            poses = G.place_tcp_poses(T_am @ T_map_obj, self.held.grasp, approach_m=approach_m)
             try:
                 q_pre = self._timed(pl.ik, poses["preplace"], q_seed=q_seed)
                 with contextlib.ExitStack() as st:
@@ -950,7 +988,6 @@ class TaskRunner:
             out.append((float(np.linalg.norm(q_pre - q_seed)), T_map_obj, poses, q_pre, q_pl))
             if len(out) >= max_results:
                 break
-        return sorted(out, key=lambda s: s[0])
 
     def _blocks_home(self, o: dict, T_arm_obj: np.ndarray) -> bool:
         """The object ``o`` (an ``objects()`` entry) put down at ``T_arm_obj`` would stand where the
@@ -978,7 +1015,7 @@ class TaskRunner:
         pl = self.planner
         if drive:
             sols = self._reach(point, lambda p, n: self._place_solutions(goals, p, n, detailed), 6, name,
-                               "place_plan", "no reachable placement")
+                               "place_plan", "no reachable placement", about=on or inside)
         else:
             sols = self._place_solutions(goals, None, 6, detailed)
             if not sols:
@@ -986,7 +1023,7 @@ class TaskRunner:
         if (on or inside) and self._look(on or inside, "place", detailed):  # the support or the container
             goals, point, touch = self._place_goals(name, on, inside, at, table)
             sols = self._solve_again(point, lambda p, n: self._place_solutions(goals, p, n, detailed), 6, name,
-                                     "place_plan", "no reachable placement")
+                                     "place_plan", "no reachable placement", about=on or inside)
         upright = self._has_liquid(name)
         errors, plan = [], None
         touch_all = list(touch) + ([n for n in pl.objects() if inside and n.startswith(inside + "/")])
@@ -1151,15 +1188,16 @@ class TaskRunner:
             raise SkillFailure("pour", bottle, f"{bottle!r} and {cup!r} must both be containers")
         self.pick(bottle, purpose="pour")
         solve = lambda p, n: self._pour_plans(cup, p, n, tilt_deg)  # noqa: E731
-        plans = self._reach(objs[cup]["centre"], solve, 3, bottle, "pour", "no reachable pouring sequence over the cup")
+        plans = self._reach(objs[cup]["centre"], solve, 3, bottle, "pour", "no reachable pouring sequence over the cup",
+                            about=cup)
         if self._can_look() and self._held_in_view()[1] and self._set_down_to_look(bottle, cup):
             # the cup seen with the hand free; the bottle picked again where it was put down
             self.pick(bottle, purpose="pour")
             plans = self._reach(self.objects()[cup]["centre"], solve, 3, bottle, "pour",
-                                "no reachable pouring sequence over the cup")
+                                "no reachable pouring sequence over the cup", about=cup)
         elif self._look(cup, "pour"):
             plans = self._solve_again(self.objects()[cup]["centre"], solve, 3, bottle, "pour",
-                                      "no reachable pouring sequence over the cup")
+                                      "no reachable pouring sequence over the cup", about=cup)
         errors, chosen = [], None
         for _, W_up, W_pour in plans:
             try:

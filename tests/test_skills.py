@@ -432,3 +432,61 @@ def test_a_new_base_pose_keeps_the_arm_s_reach_for_where_the_look_may_find_the_o
     r = Probe([(1.5, 0.0, math.pi)], 0.113)  # nothing reaches it: the stage's error, from any base pose
     with pytest.raises(SkillFailure, match="no reachable placement from any base pose"):
         r._reach(point, solve, 1, "held", "place_plan", "no reachable placement", about="cube")
+
+
+def test_a_placement_out_of_reach_from_8_cm_above_comes_down_from_4_cm():
+    """Dev stack room 613: the cube to stack on stood 0.75 m from the arm's mount across a wide
+    table, and the pre-place 8 cm above the placement was out of reach from every base pose while the
+    placement was not. The shorter approach is tried only where the first gives nothing."""
+    import contextlib
+    import types
+
+    from tamma_lerobot.planning.arm import UnreachablePose
+    from tamma_lerobot.skills import runner as R
+
+    class Planner:
+        finger_width_m = 0.05
+
+        def __init__(self, top):
+            self.top = top
+
+        def ik(self, T, q_seed=None, restarts=None):
+            if T[2, 3] > self.top:
+                raise UnreachablePose("beyond the probe's reach", T, "out_of_reach")
+            return np.full(7, T[2, 3])
+
+        def in_collision(self, q):
+            return False
+
+        def allowing(self, *a):
+            return contextlib.nullcontext()
+
+    class Probe(R.TaskRunner):
+        def __init__(self, top):
+            self.planner = Planner(top)
+            self.held = types.SimpleNamespace(name="cube", width_m=0.04,
+                                              grasp=types.SimpleNamespace(T_obj_tcp=np.eye(4), pregrasp_m=0.08))
+            self.robot = types.SimpleNamespace(arm_q=lambda: np.zeros(7))
+
+        def _mirror(self, base_pose=None, detailed=()):
+            pass
+
+        def _T_arm_map(self, base_pose=None):
+            return np.eye(4)
+
+        def objects(self):
+            return {"cube": {}}
+
+        def _timed(self, f, *a, **k):
+            return f(*a, **k)
+
+        def _blocks_home(self, o, T):
+            return False
+
+    goal = np.eye(4)
+    goal[2, 3] = 0.70
+    assert R.PLACE_APPROACH_M[0] > R.PLACE_APPROACH_M[1] > 0
+    for top, approach in ((0.79, R.PLACE_APPROACH_M[0]), (0.75, R.PLACE_APPROACH_M[1])):
+        (_, _, poses, q_pre, q_pl), = Probe(top)._place_solutions([goal], None, 1)
+        assert poses["preplace"][2, 3] - poses["place"][2, 3] == pytest.approx(approach)
+    assert Probe(0.72)._place_solutions([goal], None, 1) == []  # neither: nothing

@@ -526,3 +526,36 @@ def test_a_mug_named_a_cup_beside_a_cup_is_told_by_its_score_for_mug():
         find_object("the purple mug", [cup, mug, mug2])
     with pytest.raises(AmbiguousQueryError):
         find_object("the purple cup", [mug, mug2])
+
+
+def test_an_object_s_shape_comes_from_its_near_sightings_when_they_give_enough_of_it():
+    """Dev stack room 611 with the policy's pose errors: three views of another table, metres away,
+    saw a 5 cm cube as a blob 20 cm wide and 3 cm taller; fused with the two near views, the cube
+    came out 11 x 5 x 8 cm and was named a toy. The shape is now taken from the near sightings alone
+    when they give at least NEAR_SHARE_MIN of the points (the far ones still vote for the table)."""
+    import types
+
+    from tamma_lerobot.perception import semantics as S
+
+    rng = np.random.default_rng(0)
+    cube = rng.uniform(-0.025, 0.025, (600, 3)) + [1.0, 1.0, 0.725]  # a 5 cm cube on a 0.70 m table
+    blob = rng.uniform([-0.10, -0.03, -0.03], [0.10, 0.03, 0.06], (400, 3)) + [1.0, 1.0, 0.725]
+    views = [types.SimpleNamespace(subscene=s) for s in ("table_a", "table_a", "table_b")]
+    aim = {"table_a": np.array([1.2, 1.1, 0.7]), "table_b": np.array([3.5, 1.0, 0.7])}
+    grey = np.full((600, 3), 120)
+
+    def track(parts):
+        tr = S._Track(0.005)
+        for v, pts in parts:
+            tr.add(v, 0, pts, grey[: len(pts)])
+        return tr
+
+    tr = track([(0, cube[:300]), (1, cube[300:]), (2, blob)])
+    near = S._near_sightings(tr, views, aim)
+    assert [v for v, _ in near.members] == [0, 1]
+    span = lambda t: np.ptp(t.centres(), axis=0)  # noqa: E731
+    assert (span(near) < 0.052).all() and span(tr)[0] > 0.19  # the cube alone, or smeared by the blob
+    few = track([(0, cube[:40]), (2, blob)])  # the near view gives under a fifth: all of it counts
+    assert S._near_sightings(few, views, aim) is few
+    far = track([(2, blob)])
+    assert S._near_sightings(far, views, aim) is far

@@ -566,17 +566,45 @@ ARC_WIDTH = 0.6
 ARC_MAX_DIAMETER = 0.24  # the catalogue's largest round body is the 22 cm plate; a wider "circle" is a box's side
 
 
+#: a view aimed farther than this from an object saw it from another table: a far sighting
+FAR_SIGHTING_M = 0.8
+#: the share of an instance's points its near sightings must give for the shape to be theirs alone
+NEAR_SHARE_MIN = 0.2
+
+
+def _near_sightings(tr: _Track, views, aim_pts: dict[str, np.ndarray]) -> _Track:
+    """The track of ``tr``'s near sightings (views aimed at a table within ``FAR_SIGHTING_M`` of it),
+    when they give at least ``NEAR_SHARE_MIN`` of its points; else ``tr``. A view of another table sees
+    an object from metres away, where a pixel spans centimetres and the base's and the hand-eye
+    calibration's errors shift it by as much again: fused with the near views, its blob smeared a 5 cm
+    cube to 11 x 5 x 8 cm and named it a toy (dev stack room 611, with the policy's pose errors); it
+    still says which table the object stands on and that it is there."""
+    c = tr.centres().mean(axis=0)
+    near = [k for k, ch in enumerate(tr.chunks)
+            if (s := views[ch[4]].subscene) in aim_pts and math.dist(aim_pts[s][:2], c[:2]) <= FAR_SIGHTING_M]
+    if len(near) == len(tr.chunks) or not near:
+        return tr
+    n_all = sum(float(ch[3].sum()) for ch in tr.chunks)
+    if sum(float(tr.chunks[k][3].sum()) for k in near) < NEAR_SHARE_MIN * n_all:
+        return tr
+    out = _Track(tr.voxel)
+    out.chunks = [tr.chunks[k] for k in near]
+    out.members = [tr.members[k] for k in near]
+    return out
+
+
 def _build_instance(
     tr: _Track, views, segs, shape_category: bool, geometry_weight: float, aim_pts: dict[str, np.ndarray]
 ) -> ObjectInstance | None:
     n_views = len(tr.views())
-    cen, rgb, nview = tr.voxels()
-    keep = nview >= (2 if n_views >= 4 else 1)
+    shape_tr = _near_sightings(tr, views, aim_pts)
+    cen, rgb, nview = shape_tr.voxels()
+    keep = nview >= (2 if len(shape_tr.views()) >= 4 else 1)
     if keep.sum() < 10:
         keep[:] = True
     pts = cen[keep]
     cols = rgb[keep].clip(0, 255).astype(np.uint8)
-    masks = [segs[v].masks[j] for v, j in tr.members]
+    masks = [segs[v].masks[j] for v, j in shape_tr.members]
     w = np.array([max(1, m.n_pixels) * max(1e-3, m.confidence) for m in masks], float)
     # colour from the fused voxels (each surface patch once, lit or shaded as it is), mixed with the
     # masks' own scores (a backend may know better than HSV). A voxel has no orientation, so how the
@@ -643,7 +671,7 @@ def _build_instance(
         if not s or s == "room":
             continue
         wv = 1.0
-        if s in aim_pts and math.dist(aim_pts[s][:2], centre[:2]) > 0.8:
+        if s in aim_pts and math.dist(aim_pts[s][:2], centre[:2]) > FAR_SIGHTING_M:
             wv = 0.25
         votes[s] = votes.get(s, 0.0) + wv
     if votes:

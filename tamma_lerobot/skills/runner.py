@@ -964,6 +964,7 @@ class TaskRunner:
         return sorted(out, key=lambda s: s[0])
 
     def _place_solutions_at(self, goals, T_am, q_seed, held, approach_m, max_results, detailed, out) -> None:
+        """Append to ``out`` the solutions of ``goals`` approached from ``approach_m`` above."""
         pl = self.planner
         for T_map_obj in goals:
             poses = G.place_tcp_poses(T_am @ T_map_obj, self.held.grasp, approach_m=approach_m)

@@ -341,10 +341,21 @@ class TaskRunner:
             u = d / max(float(np.linalg.norm(d)), 1e-9)
             return (float(p[0] - spread * u[0]), float(p[1] - spread * u[1]), float(p[2]))
 
-        plain = lambda p: bool(solve(p, 1))  # noqa: E731
-        robust = lambda p: plain(p) and bool(solve(farther(p), 1))  # noqa: E731
         avoid = []
         for _ in range(tries):
+            # the arm check per candidate pose, once: the fallback pass meets the robust pass's candidates
+            # again (the world is the same until the base drives)
+            checked: dict[tuple, bool] = {}
+
+            def plain(p, checked=checked) -> bool:
+                key = tuple(round(float(v), 6) for v in p)
+                if key not in checked:
+                    checked[key] = bool(solve(p, 1))
+                return checked[key]
+
+            def robust(p) -> bool:
+                return plain(p) and bool(solve(farther(p), 1))
+
             try:
                 if spread > 0:
                     try:

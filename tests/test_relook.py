@@ -209,6 +209,39 @@ def test_a_sponge_seen_from_above_is_its_scourer_and_a_neighbour_of_another_colo
         locate_in_view(view, "cube", "pink", believed, o["size"], z, SPREAD)
 
 
+def test_a_flat_neighbour_of_the_object_s_colour_nearer_the_belief_is_not_taken_for_it(room_sim):
+    """Dev tidy-up room 508: the belief of a yellow cube lay 90 mm off, nearer a yellow plate's
+    centroid than the cube's; the cube template fitted to the plate scored 0.00, the look kept the
+    belief and both grasps closed on nothing. A region too low (or too long) to be the object ranks
+    after those that can be it. Here the room's white plate is painted the red cube's colour and put
+    beside it, the belief 9 cm from the cube toward the plate."""
+    from tamma_lerobot.objects.shapes import COLOURS
+
+    sim = room_sim("three_tables", seed=3, width=160, height=120)
+    tables = {t["name"]: t for t in sim.ground_truth_tables()}
+    gt = {o["name"]: o for o in sim.ground_truth_objects()}
+    cube = gt["red_cube"]
+    _clear(sim, [n for n, o in gt.items() if o["table"] == cube["table"] and n not in ("red_cube", "plate")])
+    base = _base_beside(cube, tables)
+    d = np.array([-math.sin(base[2]), math.cos(base[2])])  # across the camera's line of sight
+    c = np.asarray(cube["T_map_obj"], float)[:3, 3]
+    T_plate = np.asarray(gt["plate"]["T_map_obj"], float).copy()
+    T_plate[:2, 3] = c[:2] + 0.16 * d  # rims 2.5 cm apart
+    sim.teleport_object("plate", T_plate)
+    saved = sim.model.geom_rgba.copy()
+    try:
+        for g, owner in enumerate(sim._geom_owner):
+            if owner == "plate":
+                sim.model.geom_rgba[g][:3] = COLOURS["red"]
+        believed = np.asarray(cube["centre"], float) + [*(0.09 * d), 0.0]
+        view = _view(sim, look_poses(believed, base)[0], np.random.default_rng(5))
+        est, seen = locate_in_view(view, "cube", "red", believed, cube["size"], float(cube["T_map_obj"][2, 3]), SPREAD)
+    finally:
+        sim.model.geom_rgba[:] = saved
+    assert seen["n_regions"] >= 2 and seen["colour_seen"] == "red", seen
+    assert est.score >= 0.6 and np.hypot(*(est.T_map_obj[:2, 3] - c[:2])) < 0.01, (est.score, est.T_map_obj[:3, 3], c)
+
+
 def test_a_hole_the_bottle_cannot_explain_or_an_empty_table_is_no_bottle(room_sim):
     import cv2
 

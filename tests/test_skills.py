@@ -146,11 +146,13 @@ class _View:
         self.T_map_tcp = T_map_tcp
 
 
-def main(empty_closes: int = 0, grasp_retries: int = 1, belief_off_m: float = 0.0, look: bool = True) -> None:
+def main(empty_closes: int = 0, grasp_retries: int = 1, belief_off_m: float = 0.0, look: bool = True,
+         blind_looks: int = 0) -> None:
     """Run the pick & place; print what happened and what was imported, as JSON. ``empty_closes``:
     that many closes of the gripper miss the object. ``belief_off_m``: the world model believes the
     cube and the plate that far (along +x) from where they are; a look (``wrist_view`` + the world's
-    ``look``, a perfect one here) finds them where they are."""
+    ``look``, a perfect one here) finds them where they are; the first ``blind_looks`` looks find
+    nothing."""
     import copy
 
     from tamma_lerobot.policies.tamma.world import PerceivedWorld, perceived_runner
@@ -168,6 +170,8 @@ def main(empty_closes: int = 0, grasp_retries: int = 1, belief_off_m: float = 0.
         def look(self, name, view):
             assert isinstance(view, _View)
             looks.append({"name": name, "hand_above_m": float(view.T_map_tcp[2, 3] - 0.75)})
+            if len(looks) <= blind_looks:
+                return {"found": False, "why_not": "blind"}
             moved = float(np.linalg.norm(self.model.objects[name]["T_map_obj"][:3, 3] - truth[name]["T_map_obj"][:3, 3]))
             self.model.set_pose(name, truth[name]["T_map_obj"])
             return {"found": True, "moved_mm": 1000 * moved}
@@ -234,6 +238,17 @@ def test_a_look_before_the_grasp_and_the_place_finds_what_the_belief_misplaced()
     assert all(s["hand_above_m"] > 0.2 for s in rep["seen_from"])  # looked from above the table, not from home
     cube, plate = np.array(rep["cube_xyz"]), np.array(rep["plate_xyz"])
     assert np.hypot(*(cube[:2] - plate[:2])) < 0.08 and rep["empty_grasps"] == []
+
+
+def test_a_grasp_that_closed_on_nothing_looks_again_before_the_retry():
+    """Dev tidy-up room 508: the look before the grasp did not find the cube (90 mm off), both
+    grasps went to the same belief and closed on nothing. A grasp verified empty is followed by a
+    look from where the hand backed out, and the retry goes where that look found the object."""
+    rep = _run_main(0, 1, 0.05, True, 1)  # the first look finds nothing
+    assert rep["success"], rep
+    assert [(x["object"], x["why"], x["found"]) for x in rep["looks"]] == [
+        ("red_cube", "grasp", False), ("red_cube", "regrasp", True), ("plate", "place", True)]
+    assert len(rep["empty_grasps"]) == 1
 
 
 def test_ground_truth_and_perceived_worlds_follow_the_same_protocol():

@@ -23,6 +23,12 @@ the arm's motions carry, so the pose it finds is the one the arm must reach.
    ``classical.same_colour``), or the colour the category shows on top (a sponge seen from above is
    its green scourer: ``classical.top_colours``). A region of another colour is another object: with
    only such regions the look finds nothing (a neighbour's pose would move the belief onto it).
+   Nearness ranks the regions whose shape can be the object's first: one whose footprint is longer
+   than the union allows, or whose top stands lower than ``LOW_TOP_SHARE`` of the believed height, is
+   a neighbour of the same colour (dev tidy-up room 508: a yellow plate, whose centroid lay nearer a
+   belief 90 mm off, beside the yellow cube sought), tried only after them. Where the fit to the
+   first region scores below ``min_score`` and another region could seed the object, that one is
+   fitted too, and the better fit wins.
 4. **Objects without depth** (a clear glass bottle: a D435 returns ~3 % of its pixels): when no region
    matches the colour, or the matching ones hold less than ``ALMOST_NO_DEPTH`` of the pixels the
    object should cover at that distance, the view's depth holes are looked at as the scan does: the
@@ -61,6 +67,10 @@ ALMOST_NO_DEPTH = 0.2
 #: regions of the object's colour join the nearest one while their union's footprint stays within
 #: this times the believed size (+1 cm of depth noise): the believed size is the scan's estimate
 OWN_REGIONS_SLACK = 1.25
+#: a region whose top stands lower above the support than this share of the believed height is not
+#: the object seen whole (a plate of the cube's colour, 2 cm high against the cube's 5 cm); a view
+#: from 55 deg above sees every object's top, so the share only needs the belief's height error
+LOW_TOP_SHARE = 0.5
 
 
 class LookError(PoseError):
@@ -68,11 +78,13 @@ class LookError(PoseError):
 
 
 def locate_in_view(view, category: str, colour: str | None, centre, size, support_z: float,
-                   radius_m: float, complete_holes: bool = True) -> tuple[PoseEstimate, dict]:
+                   radius_m: float, complete_holes: bool = True, min_score: float = 0.6
+                   ) -> tuple[PoseEstimate, dict]:
     """Find the object in ``view`` (``rgb`` (H, W, 3) uint8, ``depth`` (H, W) m, ``intrinsics``,
     ``T_map_cam``) near the believed ``centre`` (map, its bounding box's centre) with believed ``size``
     (x, y, z), standing on ``support_z``, at most ``radius_m`` away (module docstring).
     ``complete_holes``: look for it in the view's depth holes when its depth is missing (step 4).
+    ``min_score``: a fit poorer than this to the first region also tries the next (step 3).
     Returns the pose estimate and what was seen (``n_regions``, ``colour_match``, ``colour_seen``,
     ``support_z``, ``pixels``, ``completed``: whether the depth came from the shape prior, and
     ``filled_px``: how many pixels it filled). ``view`` itself is never modified."""
@@ -129,22 +141,42 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
         # the nearest colour-matched region, and the others that keep the union within the object's
         # size: one object seen as several regions (a bottle's neck and body, where its shoulder's
         # depth breaks), while a neighbour of the same colour would make it too long
-        ranked = sorted(matches, key=lambda r: r[1])
-        mask = ranked[0][2].copy()
         longest = OWN_REGIONS_SLACK * max(float(size[0]), float(size[1])) + 0.01
-        for r in ranked[1:]:
-            both = mask | r[2]
-            if max(cv2.minAreaRect(P[both][:, :2].astype(np.float32))[1]) <= longest:
-                mask = both
-        own = [r for r in ranked if (r[2] & mask).any()]
-        match, seen_colour = True, max(own, key=lambda r: int(r[2].sum()))[3]
-        filled = 0
+
+        def footprint(m) -> float:
+            return float(max(cv2.minAreaRect(P[m][:, :2].astype(np.float32))[1]))
+
+        def unlike(r) -> bool:  # a neighbour of the object's colour: too long, or too low to be it
+            top_seen = float(np.percentile(P[r[2]][:, 2], 99)) - z_support
+            return footprint(r[2]) > longest or top_seen < LOW_TOP_SHARE * float(size[2])
+
+        ranked = sorted(matches, key=lambda r: (unlike(r), r[1]))
+        seeds = []
+        for seed in ranked:
+            if any((seed[2] & m).any() for m, _ in seeds):
+                continue
+            mask = seed[2].copy()
+            for r in ranked:
+                if r is not seed and footprint(mask | r[2]) <= longest:
+                    mask = mask | r[2]
+            own = [r for r in ranked if (r[2] & mask).any()]
+            seeds.append((mask, max(own, key=lambda r: int(r[2].sum()))[3]))
+        match, filled = True, 0
     plane = np.array([0.0, 0.0, 1.0, -z_support])
     # a completed hole's size is no measurement: its outline holds the D435's edge dropout and stereo
     # shadow (2-4 px at 0.4 m), so the prior's template is ~30 % wide and its centre behind the glass;
     # the front surface, anchored at the foot, is right (the room's bottle: median error 11 -> 5.6 mm)
-    est = estimate_pose(category=category, depth=depth, intrinsics=view.intrinsics,
-                        T_map_cam=T_map_cam, mask=mask, plane=plane, estimate_size=hole is None)
+    if hole is not None:
+        seeds = [(mask, seen_colour)]
+    best = None
+    for mask, seen_colour in seeds[:2]:
+        est = estimate_pose(category=category, depth=depth, intrinsics=view.intrinsics,
+                            T_map_cam=T_map_cam, mask=mask, plane=plane, estimate_size=hole is None)
+        if best is None or est.score > best[0].score:
+            best = (est, mask, seen_colour)
+        if est.score >= min_score:
+            break
+    est, mask, seen_colour = best
     return est, {"n_regions": len(regions), "colour_match": bool(match), "colour_seen": seen_colour,
                  "support_z": round(z_support, 4), "pixels": int(mask.sum()),
                  "completed": hole is not None, "filled_px": int(filled)}

@@ -700,7 +700,7 @@ class TaskRunner:
             width = self._gripper(0.0)
             if width >= max(0.0025, 0.4 * r.grasp.object_width_m):  # a 4 mm cup wall squeezes to ~3.7 mm
                 break
-            # verified empty: open, back out along the approach, and try the next grasp once
+            # verified empty: open, back out along the approach, look again, and try the next grasp once
             self._gripper(geometry.GRIPPER_MAX_WIDTH_M)
             tried.append(r.grasp.name)
             self.grasp_log.append({"object": name, "grasp": r.grasp.name, "closed_mm": round(width * 1000, 1)})
@@ -711,7 +711,14 @@ class TaskRunner:
                 back = self._cartesian(self.robot.arm_q(), pl.fk(r.q_pregrasp), speed=0.08, what=name,
                                        stage="grasp", escape=True)
             self._execute(back, allowed=(name,))
-            ranked = self._rank(name, None, self.max_grasps, purpose)
+            # the fingers found nothing where the object was believed: look again before the retry
+            # (dev tidy-up room 508: the look before the grasp had not found the cube, 90 mm off,
+            # and the retry went to the same belief)
+            if self._look(name, "regrasp"):
+                ranked = self._solve_again(self.objects()[name]["centre"], solve, self.max_grasps, name,
+                                           "grasp_plan", "no reachable, collision-free grasp", about=name)
+            else:
+                ranked = self._rank(name, None, self.max_grasps, purpose)
         o = self.objects()[name]
         T_map_tcp = self.robot.T_map_tcp()
         T_tcp_obj = self.world.on_grasp(name, np.linalg.solve(T_map_tcp, o["T_map_obj"]))

@@ -212,7 +212,7 @@ class PerceivedWorld:
         T = np.asarray(o["T_map_obj"], float)
         try:
             est, seen = locate_in_view(view, o["category"], o.get("colour"), o["centre"], o["size"],
-                                       float(T[2, 3]), self.look_radius_m)
+                                       float(T[2, 3]), self.look_radius_m, min_score=self.look_min_score)
         except PoseError as err:
             return {"found": False, "why_not": str(err)}
         shift = np.asarray(est.T_map_obj, float)[:2, 3] - T[:2, 3]

@@ -304,6 +304,29 @@ def test_a_basket_blocks_paths_up_to_its_rim():
     assert 2 * shape.halfSide[0] == pytest.approx(0.30) and 2 * shape.halfSide[1] == pytest.approx(0.22)
 
 
+def test_a_bowl_is_round_to_the_planner(planner):
+    """Dev tidy-up room 508: a sponge stood 6 cm from a bowl, off the bowl's axes; the bowl was the box
+    of its bounding box to the planner, whose corner reaches 3 cm past the round rim, and the hand's
+    end, 5.5 cm above the table at the sponge's top grasp, met that corner from every base pose: no
+    grasp. A bowl is a cylinder of its rim's radius; the same hand pose stays free of it, and a pose
+    over the rim itself still collides."""
+    planner.add_box("table", (0.8, 1.0, 0.04), pose(0.6, 0.0, TABLE_Z - 0.02, np.eye(3)))
+    sponge, bowl = (0.093, 0.058, 0.032), (0.15, 0.15, 0.058)
+    T_arm_sponge = pose(0.5, 0.0, TABLE_Z, np.eye(3))
+    G.add_object(planner, "sponge", "sponge", sponge, T_arm_sponge)
+    # the bowl's box corner 1.5 cm into the hand's footprint (x +-0.032, y +-0.105 about the sponge)
+    G.add_object(planner, "bowl", "bowl", bowl, pose(0.5 + 0.032 + 0.06, 0.105 + 0.06, TABLE_Z, np.eye(3)))
+    shape, T = G.object_shape("bowl", bowl)
+    assert T[2, 3] + shape.halfLength == pytest.approx(0.058) and shape.radius == pytest.approx(0.075)
+    ranked = G.rank_grasps(planner, G.grasps("sponge", sponge), T_arm_sponge, object_name="sponge",
+                           max_results=1, check_approach=True)
+    assert ranked
+    planner.remove("bowl")  # over the rim: the hand comes down on the bowl
+    G.add_object(planner, "bowl", "bowl", bowl, pose(0.5, 0.105 + 0.03, TABLE_Z, np.eye(3)))
+    assert not G.rank_grasps(planner, G.grasps("sponge", sponge), T_arm_sponge, object_name="sponge",
+                             max_results=1)
+
+
 def test_every_category_has_a_feasible_grasp(planner):
     planner.add_box("table", (0.6, 1.0, 0.04), pose(0.6, 0.0, TABLE_Z - 0.02, np.eye(3)))
     T_arm_obj = pose(0.5, 0.0, TABLE_Z, np.eye(3))

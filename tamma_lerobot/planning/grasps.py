@@ -255,13 +255,13 @@ def grasps(category: str, size, **kw) -> list[Grasp]:
 
 def object_shape(category: str, size) -> tuple[object, np.ndarray]:
     """A convex collision shape for the object and its pose in the object frame: a cylinder for the
-    round categories (body only, handles left out), a box otherwise, a basket's up to its full
+    round categories (body only, handles left out; a bowl's rim), a box otherwise, a basket's up to its full
     height (its walls' top: a box of 0.6 of it let a path carry the bottle's bottom into the rim
     of a 12 cm basket, pour room 108; a grasp of its handle is allowed to touch it anyway)."""
     from tamma_lerobot.planning import arm
 
     sx, sy, sz = (float(v) for v in size)
-    if category in ("cup", "bottle", "plate"):
+    if category in ("cup", "bottle", "plate", "bowl"):  # a bowl's box reached 3 cm past its rim (room 508)
         return arm.cylinder(sx / 2, sz), trans(0.0, 0.0, sz / 2)
     if category in ("mug", "pot"):
         return arm.cylinder(sy / 2, sz), trans(0.0, 0.0, sz / 2)

@@ -391,3 +391,50 @@ def test_a_look_at_a_toy_is_taken_whatever_its_stand_in_fits():
     finally:
         sim.close()
         categories.use_templates("catalogue")
+
+
+@pytest.mark.mujoco
+def test_a_look_s_shift_moves_the_scan_placed_neighbours_on_its_table():
+    """The scan's beliefs of one table are off together (the localisation error between the scan and
+    now: dev tidy-up room 509, (-11, 37), (-11, 37) and (-14, 43) mm). A look at the blue cube moves
+    it and, by the same shift, the objects of its table within ``NEIGHBOUR_SHIFT_M``, where they are;
+    not one farther, one a look has found, nor one on another table."""
+    from tamma_lerobot.objects import categories
+    from tamma_lerobot.policies.tamma.world import NEIGHBOUR_SHIFT_M, PerceivedWorld, WorldModel
+    from tamma_lerobot.sim.tamma_room import TammaRoomSim
+
+    categories.use_templates("family")
+    sim = TammaRoomSim("tables_3", seed=3, width=320, height=240, objects="families", split="train")
+    try:
+        tables = {t["name"]: t for t in sim.ground_truth_tables()}
+        gt = {o["name"]: o for o in sim.ground_truth_objects()}
+        off = np.array([0.03, -0.02])
+        beliefs = {}
+        for k, (n, o) in enumerate(gt.items()):
+            T = np.array(o["T_map_obj"], float)
+            T[:2, 3] += off
+            beliefs[f"{n}#{k}"] = {"name": f"{n}#{k}", "category": o["category"], "colour": o["colour"],
+                                   "size": tuple(o["size"]), "T_map_obj": T, "table": o["table"],
+                                   "centre": np.asarray(o["centre"], float) + [*off, 0.0]}
+        world = PerceivedWorld(WorldModel(objects=beliefs), robot=None, look_radius_m=SPREAD)
+        key = {b.split("#")[0]: b for b in beliefs}
+        world._located.add(key["red_car"])  # found by an earlier look: stays
+        cube = gt["blue_cube"]
+        view = _view(sim, look_poses(cube["centre"], _base_beside(cube, tables))[0], np.random.default_rng(3))
+        out = world.look(key["blue_cube"], view)
+        assert out["found"], out
+        dist = {n: float(np.hypot(*(np.asarray(o["centre"][:2]) - np.asarray(cube["centre"][:2])))) for n, o in gt.items()}
+        near = {n for n, o in gt.items() if o["table"] == cube["table"] and 0 < dist[n] <= NEIGHBOUR_SHIFT_M - 0.05}
+        assert near - {"red_car"} and any(o["table"] != cube["table"] for o in gt.values())
+        assert set(out["neighbours_moved"]) >= {key[n] for n in near - {"red_car"}}, out
+        for n, o in gt.items():
+            err = float(np.hypot(*(world.model.objects[key[n]]["T_map_obj"][:2, 3] - o["T_map_obj"][:2, 3])))
+            if n == "blue_cube" or key[n] in out["neighbours_moved"]:
+                assert err < 0.01, (n, err)  # where they are
+                assert o["table"] == cube["table"] and dist[n] <= NEIGHBOUR_SHIFT_M
+            else:
+                assert err == pytest.approx(float(np.hypot(*off))), n  # as the scan put it
+        assert world.position_spread_m(key["yellow_plate"]) == SPREAD  # moved along, still the scan's spread
+    finally:
+        sim.close()
+        categories.use_templates("catalogue")

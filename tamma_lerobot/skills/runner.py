@@ -403,6 +403,9 @@ class TaskRunner:
                 self._log("look", f"{name} ({why}): skipped, {entry['why_not']}")
                 return False
         T_before = np.asarray(o["T_map_obj"], float).copy()
+        ov = self.placement_override
+        target = None if ov is None else ov.get("target")
+        T_target_before = np.asarray(objs[target]["T_map_obj"], float).copy() if target in objs else None
         frame, why_not = self._view_of(o["centre"], name, "look", detailed)
         if frame is not None:
             res = look(name, frame)
@@ -413,11 +416,11 @@ class TaskRunner:
         self.look_log.append(entry)
         self._log("look", f"{name} ({why}): " + (f"moved {entry['moved_mm']:.0f} mm" if moved
                                                   else entry.get("why_not", "where it was believed")))
-        if moved:
-            ov = self.placement_override
-            if ov is not None and ov.get("target") == name:  # the imagined placement moves with its target
-                T_after = np.asarray(self.objects()[name]["T_map_obj"], float)
-                ov["T_map_obj"] = T_after @ np.linalg.solve(T_before, np.asarray(ov["T_map_obj"], float))
+        if T_target_before is not None and ((moved and target == name)
+                                            or target in (entry.get("neighbours_moved") or ())):
+            # the imagined placement moves with its target (looked at, or moved along with it)
+            T_after = np.asarray(self.objects()[target]["T_map_obj"], float)
+            ov["T_map_obj"] = T_after @ np.linalg.solve(T_target_before, np.asarray(ov["T_map_obj"], float))
         return moved
 
     def _held_in_view(self) -> tuple[float, bool]:

@@ -19,7 +19,12 @@ simulator:
 - a look (``look``, the runner's closed loop before a grasp, a place and a pour): the object is
   found again in one wrist view (``perception.relook.locate_in_view``) within ``look_radius_m`` of
   where it is believed, and its position moves to where the view puts it (its height, yaw and size
-  stay those of the scan, which saw it from every side).
+  stay those of the scan, which saw it from every side). The objects of its table within
+  ``NEIGHBOUR_SHIFT_M`` that neither a look nor the robot has placed move by the same shift: most of
+  a belief's error is the localisation error between the scan and now, common to what one view sees
+  (dev tidy-up room 509, three objects of one table off by (-11, 37), (-11, 37) and (-14, 43) mm;
+  the cube moved alone, the bottle 7.5 cm beside it stood 38 mm nearer it in the belief than in the
+  room, and every grasp of the cube met the believed bottle). They keep the scan's spread.
 """
 
 from __future__ import annotations
@@ -39,6 +44,9 @@ EMPTY_GRIP_M = 0.0025  # the fingers closed to less than this: nothing between t
 #: pour rooms 401 and 409 left 2.4-2.6 mm; the rest is the hand-eye calibration's few mm and the base's
 #: drift over a short drive (2.5 cm spread decorrelating over 2 m: ~1.2 cm after 0.5 m)
 LOCATED_SPREAD_M = 0.02
+#: a look's shift moves the scan-placed objects of the same table this near the object with it: the
+#: base's heading error (1.2 deg) turns one shift into another by ~1 cm over 0.5 m
+NEIGHBOUR_SHIFT_M = 0.5
 
 
 @dataclass
@@ -226,7 +234,26 @@ class PerceivedWorld:
         T_new[:2, 3] += shift
         self.model.set_pose(name, T_new)
         self._located.add(name)
-        return {**out, "found": True, "moved_mm": out["shift_mm"]}
+        neighbours = self._shift_neighbours(name, shift)
+        return {**out, "found": True, "moved_mm": out["shift_mm"], "neighbours_moved": neighbours}
+
+    def _shift_neighbours(self, name: str, shift) -> list[str]:
+        """Move the objects of ``name``'s table within ``NEIGHBOUR_SHIFT_M`` of it, placed by the scan
+        alone (no look, not put down by the robot, not held), by a look's ``shift`` (module docstring).
+        Returns their names."""
+        o = self.model.objects[name]
+        held = self._held[0] if self._held is not None else None
+        out = []
+        for n, other in self.model.objects.items():
+            if (n == name or n == held or n in self._located or n in self.model.moved or o.get("table") is None
+                    or other.get("table") != o.get("table")
+                    or float(np.hypot(*(np.asarray(other["centre"][:2]) - np.asarray(o["centre"][:2])))) > NEIGHBOUR_SHIFT_M):
+                continue
+            T = np.asarray(other["T_map_obj"], float).copy()
+            T[:2, 3] += shift
+            self.model.set_pose(n, T)
+            out.append(n)
+        return out
 
     # ---- handling --------------------------------------------------------------------------------
     def on_grasp(self, name: str, T_tcp_obj: np.ndarray) -> np.ndarray:

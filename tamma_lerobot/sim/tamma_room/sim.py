@@ -42,9 +42,21 @@ OBJECT_SETS = ("catalogue", "families")
 STABLE_LIN_MPS, STABLE_ANG_RPS = 0.01, 0.2  # is_stable thresholds
 
 
-def _close_renderers(renderers: list) -> None:
+def _close_renderers(renderers: list, at_exit: bool = False) -> None:
+    """Close the renderers; ``at_exit`` (a sim nobody closed, collected or at interpreter exit): a GL
+    display already torn down (EGL_NOT_INITIALIZED) leaves nothing to free, and the renderer is
+    disarmed so that its own ``__del__`` does not try again."""
     while renderers:
-        renderers.pop().close()
+        r = renderers.pop()
+        try:
+            r.close()
+        except Exception:  # noqa: BLE001 - only at exit: the context dies with the process
+            if not at_exit:
+                raise
+            ctx = getattr(r, "_gl_context", None)
+            if ctx is not None and hasattr(ctx, "_context"):
+                ctx._context = None
+            r._gl_context = r._mjr_context = None
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:
@@ -96,7 +108,7 @@ class TammaRoomSim:
         self._vopt_no_robot = mujoco.MjvOption()
         self._vopt_no_robot.flags[mujoco.mjtVisFlag.mjVIS_ISLAND] = False
         self._vopt_no_robot.geomgroup[ROBOT_GEOM_GROUP] = 0
-        weakref.finalize(self, _close_renderers, self._renderers)
+        weakref.finalize(self, _close_renderers, self._renderers, True)
 
         self._xml: str | None = None
         if objects == "catalogue":
@@ -435,7 +447,7 @@ class TammaRoomSim:
         w, h = self._size(size)
         if (w, h) not in self._by_size:
             if not self._renderers:
-                atexit.register(_close_renderers, self._renderers)
+                atexit.register(_close_renderers, self._renderers, True)
             self._by_size[(w, h)] = mujoco.Renderer(self.model, h, w)
             self._renderers.append(self._by_size[(w, h)])
         return self._by_size[(w, h)]

@@ -418,7 +418,7 @@ def test_a_look_s_shift_moves_the_scan_placed_neighbours_on_its_table():
                                    "centre": np.asarray(o["centre"], float) + [*off, 0.0]}
         world = PerceivedWorld(WorldModel(objects=beliefs), robot=None, look_radius_m=SPREAD)
         key = {b.split("#")[0]: b for b in beliefs}
-        world._located.add(key["red_car"])  # found by an earlier look: stays
+        world._located[key["red_car"]] = 0.0  # found by an earlier look: stays
         cube = gt["blue_cube"]
         view = _view(sim, look_poses(cube["centre"], _base_beside(cube, tables))[0], np.random.default_rng(3))
         out = world.look(key["blue_cube"], view)
@@ -438,3 +438,43 @@ def test_a_look_s_shift_moves_the_scan_placed_neighbours_on_its_table():
     finally:
         sim.close()
         categories.use_templates("catalogue")
+
+
+def test_a_located_position_goes_stale_as_the_base_drives():
+    """A look leaves an object within ``LOCATED_SPREAD_M`` of its belief while the base stands; the
+    base's error then changes as it drives (dev tidy-up room 505: a cube found by a look was 94 mm
+    off after a 3 m drive with a turn), so the spread grows back toward the scan's, by the distance
+    driven (a round trip counts both ways), never past it."""
+    from tamma_lerobot.policies.tamma.world import LOCATED_SPREAD_M, PerceivedWorld, WorldModel
+    from tamma_lerobot.robots.mobile_panda.geometry import BASE_DRIFT_DECORRELATION_M
+
+    class Base:
+        pose = (0.0, 0.0, 0.0)
+
+        def base_pose(self):
+            return self.pose
+
+    robot = Base()
+    T = np.eye(4)
+    world = PerceivedWorld(WorldModel(objects={"cube#0": {"name": "cube#0", "category": "cube", "size": (0.05,) * 3,
+                                                          "T_map_obj": T, "centre": np.array([0.0, 0.0, 0.025]),
+                                                          "table": "t"}}), robot, look_radius_m=SPREAD)
+    assert world.position_spread_m("cube#0") == SPREAD  # from the scan
+    world._located["cube#0"] = world.odometer_m()  # as a look does
+    assert world.position_spread_m("cube#0") == pytest.approx(LOCATED_SPREAD_M)
+    for x in (0.5, 1.0, 1.5):  # drive 1.5 m out ...
+        robot.pose = (x, 0.0, 0.0)
+        world.objects()
+    robot.pose = (1.5, 0.0, math.pi)  # ... turn round ...
+    world.objects()
+    for x in (1.0, 0.0):  # ... and back to where the look was taken
+        robot.pose = (x, 0.0, math.pi)
+        world.objects()
+    ds = 3.0 + 0.3 * math.pi
+    assert world.odometer_m() == pytest.approx(ds)
+    want = math.hypot(LOCATED_SPREAD_M, SPREAD * math.sqrt(1 - math.exp(-ds / BASE_DRIFT_DECORRELATION_M)))
+    assert world.position_spread_m("cube#0") == pytest.approx(want) and LOCATED_SPREAD_M < want < SPREAD
+    for x in range(2, 40):  # far enough and it is the scan's again
+        robot.pose = (float(x), 0.0, math.pi)
+        world.objects()
+    assert world.position_spread_m("cube#0") == pytest.approx(SPREAD, rel=1e-3)

@@ -344,7 +344,7 @@ def test_a_bottle_put_down_to_look_keeps_clear_of_the_cup_it_is_about_to_pour_in
         assert float(segment_point_distance(xy_arm, cup["T_map_obj"][:2, 3], p)[0]) >= spread  # off the camera's line
     assert float(np.linalg.norm(spots[0] - ahead)) < 0.5  # still within the arm's reach
 
-    runner.world._located.add("cup")  # as World.look does when it finds it
+    runner.world._located["cup"] = runner.world.odometer_m()  # as World.look does when it finds it
     assert runner.position_spread_m("cup") == LOCATED_SPREAD_M
     near = runner._spots_before_arm("table_a", "bottle", clear_of="cup", n=1)[0]
     assert gap(near) < 0.03 + spread
@@ -505,3 +505,46 @@ def test_a_placement_out_of_reach_from_8_cm_above_comes_down_from_4_cm():
         (_, _, poses, q_pre, q_pl), = Probe(top)._place_solutions([goal], None, 1)
         assert poses["preplace"][2, 3] - poses["place"][2, 3] == pytest.approx(approach)
     assert Probe(0.72)._place_solutions([goal], None, 1) == []  # neither: nothing
+
+
+def test_a_look_that_sent_the_base_elsewhere_is_repeated_where_it_stops():
+    """Dev tidy-up room 505: the look found a cube 72 mm off, nothing was graspable from the stand, the
+    base drove 3 m, and the grasp went by the first look (the drive had changed the localisation
+    error it measured; the hand struck a bottle beside the cube). ``_look_solve`` looks again where
+    the base stopped and solves from there; a look that moves nothing leaves the caller's stand."""
+    from tamma_lerobot.skills.runner import TaskRunner
+
+    calls = []
+
+    class Stub(TaskRunner):
+        def __init__(self, moves, from_stand):
+            self.moves, self.from_stand = list(moves), list(from_stand)
+
+        def _look(self, name, why, detailed=()):
+            calls.append(("look", name))
+            return self.moves.pop(0)
+
+        def _reach(self, point, solve, n, what, stage, message, tries=3, about=None):
+            calls.append(("drive", tuple(point)))
+            return ["after the drive"]
+
+        def _log(self, *a):
+            pass
+
+    belief = {"x": 0.0}
+
+    def make():
+        belief["x"] += 1.0  # the world as the look left it
+        return (belief["x"], 0.0, 0.0), lambda p, n: [f"from the stand, belief {belief['x']}"] if runner.from_stand.pop(0) else []
+
+    runner = Stub(moves=[True, True], from_stand=[False, True])
+    assert runner._look_solve("cube", "grasp", make, 4, "cube", "grasp_plan", "none") == ["from the stand, belief 2.0"]
+    assert calls == [("look", "cube"), ("drive", (1.0, 0.0, 0.0)), ("look", "cube")]
+    calls.clear()
+    runner = Stub(moves=[True, False], from_stand=[False])  # the second look finds it where it was
+    assert runner._look_solve("cube", "grasp", make, 4, "cube", "grasp_plan", "none") == ["after the drive"]
+    assert [c[0] for c in calls] == ["look", "drive", "look"]
+    calls.clear()
+    runner = Stub(moves=[False], from_stand=[])
+    assert runner._look_solve("cube", "grasp", make, 4, "cube", "grasp_plan", "none") is None
+    assert calls == [("look", "cube")]

@@ -483,14 +483,26 @@ class TaskRunner:
             return None, err.reason
         return frame, why
 
-    def _solve_again(self, point, solve, n: int, what: str, stage: str, message: str, about: str | None = None):
-        """After a look moved the pose: the arm solutions from where the base stands, or, when none is
-        left, drive again (``_reach``)."""
-        sols = solve(None, n)
-        if sols:
-            return sols
-        self._log(stage, f"{what}: nothing plannable from here after the look, driving again")
-        return self._reach(point, solve, n, what, stage, message, about=about)
+    def _look_solve(self, obj: str, why: str, make, n: int, what: str, stage: str, message: str,
+                    about: str | None = None, detailed=(), looks: int = 2):
+        """Look at ``obj`` (``_look``) and, when the look moved it, solve again from where the base
+        stands: ``make()`` gives ``(point, solve)`` for the world as it is now. Where nothing is left
+        to solve from here the base drives again (``_reach``); a drive changes the localisation
+        error the look had measured (dev tidy-up room 505: a cube found 72 mm off, the base drove
+        3 m to reach it, and the grasp went by the old look; the hand struck a bottle beside it), so
+        the look is repeated there, up to ``looks`` looks. Returns the solutions, or None when the
+        first look moved nothing (the caller's stand)."""
+        sols = None
+        for _ in range(looks):
+            if not self._look(obj, why, detailed):
+                return sols
+            point, solve = make()
+            sols = solve(None, n)
+            if sols:
+                return sols
+            self._log(stage, f"{what}: nothing plannable from here after the look, driving again")
+            sols = self._reach(point, solve, n, what, stage, message, about=about)
+        return sols
 
     # ---- the planner's mirror of the scene ---------------------------------------------------------
     def _T_arm_map(self, base_pose=None) -> np.ndarray:
@@ -688,9 +700,9 @@ class TaskRunner:
         solve = lambda p, n: self._rank(name, p, n, purpose)  # noqa: E731
         ranked = self._reach(o["centre"], solve, self.max_grasps, name, "grasp_plan",
                              "no reachable, collision-free grasp", about=name)
-        if self._look(name, "grasp"):
-            ranked = self._solve_again(self.objects()[name]["centre"], solve, self.max_grasps, name, "grasp_plan",
-                                       "no reachable, collision-free grasp", about=name)
+        make = lambda: (self.objects()[name]["centre"], solve)  # noqa: E731
+        ranked = self._look_solve(name, "grasp", make, self.max_grasps, name, "grasp_plan",
+                                  "no reachable, collision-free grasp", about=name) or ranked
         pl = self.planner
         tried: list[str] = []
         for attempt in range(1 + self.grasp_retries):
@@ -717,11 +729,9 @@ class TaskRunner:
             # the fingers found nothing where the object was believed: look again before the retry
             # (dev tidy-up room 508: the look before the grasp had not found the cube, 90 mm off,
             # and the retry went to the same belief)
-            if self._look(name, "regrasp"):
-                ranked = self._solve_again(self.objects()[name]["centre"], solve, self.max_grasps, name,
-                                           "grasp_plan", "no reachable, collision-free grasp", about=name)
-            else:
-                ranked = self._rank(name, None, self.max_grasps, purpose)
+            ranked = (self._look_solve(name, "regrasp", make, self.max_grasps, name, "grasp_plan",
+                                       "no reachable, collision-free grasp", about=name)
+                      or self._rank(name, None, self.max_grasps, purpose))
         o = self.objects()[name]
         T_map_tcp = self.robot.T_map_tcp()
         T_tcp_obj = self.world.on_grasp(name, np.linalg.solve(T_map_tcp, o["T_map_obj"]))
@@ -1042,10 +1052,17 @@ class TaskRunner:
             sols = self._place_solutions(goals, None, 6, detailed)
             if not sols:
                 raise SkillFailure("place_plan", name, "no reachable placement from where the base stands")
-        if (on or inside) and self._look(on or inside, "place", detailed):  # the support or the container
-            goals, point, touch = self._place_goals(name, on, inside, at, table)
-            sols = self._solve_again(point, lambda p, n: self._place_solutions(goals, p, n, detailed), 6, name,
-                                     "place_plan", "no reachable placement", about=on or inside)
+        if on or inside:  # look at the support or the container; the placement follows it
+            now = {}
+
+            def make():
+                now["goals"] = g = self._place_goals(name, on, inside, at, table)
+                return g[1], lambda p, n: self._place_solutions(g[0], p, n, detailed)
+
+            again = self._look_solve(on or inside, "place", make, 6, name, "place_plan", "no reachable placement",
+                                     about=on or inside, detailed=detailed)
+            if again is not None:
+                sols, (goals, point, touch) = again, now["goals"]
         upright = self._has_liquid(name)
         errors, plan = [], None
         touch_all = list(touch) + ([n for n in pl.objects() if inside and n.startswith(inside + "/")])
@@ -1217,9 +1234,9 @@ class TaskRunner:
             self.pick(bottle, purpose="pour")
             plans = self._reach(self.objects()[cup]["centre"], solve, 3, bottle, "pour",
                                 "no reachable pouring sequence over the cup", about=cup)
-        elif self._look(cup, "pour"):
-            plans = self._solve_again(self.objects()[cup]["centre"], solve, 3, bottle, "pour",
-                                      "no reachable pouring sequence over the cup", about=cup)
+        else:
+            plans = self._look_solve(cup, "pour", lambda: (self.objects()[cup]["centre"], solve), 3, bottle, "pour",
+                                     "no reachable pouring sequence over the cup", about=cup) or plans
         errors, chosen = [], None
         for _, W_up, W_pour in plans:
             try:

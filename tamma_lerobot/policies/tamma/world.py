@@ -37,6 +37,7 @@ import numpy as np
 from tamma_lerobot.geometry.transforms import pose, quat_wxyz_to_matrix
 from tamma_lerobot.objects.categories import category_template
 from tamma_lerobot.perception.templates import GENERIC
+from tamma_lerobot.robots.mobile_panda.geometry import BASE_DRIFT_DECORRELATION_M, BASE_DRIFT_TURN_RADIUS_M
 from tamma_lerobot.skills import HoldLost, TaskRunner
 
 EMPTY_GRIP_M = 0.0025  # the fingers closed to less than this: nothing between them
@@ -154,11 +155,27 @@ class PerceivedWorld:
             look_radius_m = station_spread_m(BASE_LOCALISATION_SIGMA_M, BASE_LOCALISATION_SIGMA_DEG)
         self.look_radius_m, self.look_min_score = float(look_radius_m), float(look_min_score)
         self._held: tuple[str, np.ndarray] | None = None  # name, T_tcp_obj
-        self._located: set[str] = set()  # found by a look or put down by the robot since the scan
+        # found by a look or put down by the robot since the scan: the odometer reading (m) then
+        self._located: dict[str, float] = {}
+        self._odo, self._odo_pose = 0.0, None
         if pour_source is not None:
             model.liquid.setdefault(pour_source, 300.0)
 
+    def odometer_m(self) -> float:
+        """How far the base has moved since the world was made (m; a turn in place of 1 rad counts
+        ``BASE_DRIFT_TURN_RADIUS_M``), from the base poses seen at each call (the runner asks for the
+        objects before and after every drive)."""
+        if self.robot is None:
+            return self._odo
+        p = np.asarray(self.robot.base_pose(), float)
+        if self._odo_pose is not None:
+            d = p - self._odo_pose
+            self._odo += float(np.hypot(d[0], d[1])) + BASE_DRIFT_TURN_RADIUS_M * abs(math.remainder(d[2], 2 * math.pi))
+        self._odo_pose = p
+        return self._odo
+
     def objects(self) -> dict[str, dict]:
+        self.odometer_m()
         objs = {n: dict(o) for n, o in self.model.objects.items()}
         if self._held is not None and self._held[0] in objs:
             name, T_tcp_obj = self._held
@@ -182,8 +199,16 @@ class PerceivedWorld:
         """How far the believed position of ``name`` may be from where it is, at 95 %: an object known
         from the scan alone carries the scan stations' and the base's errors (``look_radius_m``, the
         spread two stations give one object); one a look found, or the robot put down, is within
-        :data:`LOCATED_SPREAD_M` of it (the look's error, a few mm, and the hand-eye calibration's)."""
-        return LOCATED_SPREAD_M if (name in self._located or name in self.model.moved) else self.look_radius_m
+        :data:`LOCATED_SPREAD_M` of it (the look's error, a few mm, and the hand-eye calibration's)
+        while the base stays, and the base's error since then grows back as it drives: the
+        difference of two errors ``ds`` of driving apart, ``look_radius_m * sqrt(1 - exp(-ds / D))``
+        (``D = BASE_DRIFT_DECORRELATION_M``; dev tidy-up room 505: a cube found by a look was 94 mm
+        off after the base had driven 3 m and turned)."""
+        if name not in self._located:
+            return self.look_radius_m
+        ds = max(0.0, self.odometer_m() - self._located[name])
+        drift = self.look_radius_m * math.sqrt(1.0 - math.exp(-ds / BASE_DRIFT_DECORRELATION_M))
+        return min(self.look_radius_m, float(math.hypot(LOCATED_SPREAD_M, drift)))
 
     def collision_shapes(self) -> list[dict]:
         out = []
@@ -233,7 +258,7 @@ class PerceivedWorld:
         T_new = T.copy()
         T_new[:2, 3] += shift
         self.model.set_pose(name, T_new)
-        self._located.add(name)
+        self._located[name] = self.odometer_m()
         neighbours = self._shift_neighbours(name, shift)
         return {**out, "found": True, "moved_mm": out["shift_mm"], "neighbours_moved": neighbours}
 
@@ -291,6 +316,7 @@ class PerceivedWorld:
             T = pose(T[0, 3], T[1, 3], float(support_z), math.atan2(T[1, 0], T[0, 0]))
         self.model.set_pose(name, T)
         self.model.moved.add(name)
+        self._located[name] = self.odometer_m()
 
     def on_poured(self, source: str, target: str) -> None:
         """The robot cannot weigh the target: after tilting the source to 140 deg and holding it there,

@@ -40,6 +40,11 @@ BASE_MAX_LIN_MPS = 1.0
 # (policy.base_sigma_*) and the simulator's pose errors (sim.tamma_room.pose_noise) default to it.
 BASE_LOCALISATION_SIGMA_M = 0.025
 BASE_LOCALISATION_SIGMA_DEG = 1.2
+# how that error changes while the base moves: it decorrelates over this much driving (a turn in place
+# of 1 rad counting as BASE_DRIFT_TURN_RADIUS_M of it); taken, not published either. The simulator's
+# drift and the policy's belief of how stale a located pose is both use them
+BASE_DRIFT_DECORRELATION_M = 2.0
+BASE_DRIFT_TURN_RADIUS_M = 0.3
 BASE_MAX_ANG_RPS = 1.0
 ARM_MAX_CART_MPS = 0.2
 GRIPPER_MAX_WIDTH_M = 0.08

@@ -29,9 +29,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from tamma_lerobot.geometry.transforms import from_rotvec, invert, se2_to_T, wrap_angle
-from tamma_lerobot.robots.mobile_panda.geometry import BASE_LOCALISATION_SIGMA_DEG, BASE_LOCALISATION_SIGMA_M
+from tamma_lerobot.robots.mobile_panda.geometry import (
+    BASE_DRIFT_DECORRELATION_M,
+    BASE_DRIFT_TURN_RADIUS_M,
+    BASE_LOCALISATION_SIGMA_DEG,
+    BASE_LOCALISATION_SIGMA_M,
+)
 
-TURN_RADIUS_M = 0.3  # a turn in place of 1 rad drifts the estimate as much as driving this far
+TURN_RADIUS_M = BASE_DRIFT_TURN_RADIUS_M  # a turn in place of 1 rad drifts the estimate as much as driving this far
 
 
 @dataclass(frozen=True)
@@ -40,7 +45,7 @@ class PoseErrorConfig:
 
     base_sigma_m: float = BASE_LOCALISATION_SIGMA_M
     base_sigma_yaw_deg: float = BASE_LOCALISATION_SIGMA_DEG
-    decorrelation_m: float = 2.0
+    decorrelation_m: float = BASE_DRIFT_DECORRELATION_M
     hand_eye_sigma_m: float = 0.002
     hand_eye_sigma_deg: float = 0.3
 

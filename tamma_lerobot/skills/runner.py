@@ -1059,8 +1059,8 @@ class TaskRunner:
                 now["goals"] = g = self._place_goals(name, on, inside, at, table)
                 return g[1], lambda p, n: self._place_solutions(g[0], p, n, detailed)
 
-            again = self._look_solve(on or inside, "place", make, 6, name, "place_plan", "no reachable placement",
-                                     about=on or inside, detailed=detailed)
+            again = self._look_solve(on or inside, "place", make, 6, name, "place_plan",
+                                     "no reachable placement", about=on or inside, detailed=detailed)
             if again is not None:
                 sols, (goals, point, touch) = again, now["goals"]
         upright = self._has_liquid(name)
@@ -1235,8 +1235,8 @@ class TaskRunner:
             plans = self._reach(self.objects()[cup]["centre"], solve, 3, bottle, "pour",
                                 "no reachable pouring sequence over the cup", about=cup)
         else:
-            plans = self._look_solve(cup, "pour", lambda: (self.objects()[cup]["centre"], solve), 3, bottle, "pour",
-                                     "no reachable pouring sequence over the cup", about=cup) or plans
+            plans = self._look_solve(cup, "pour", lambda: (self.objects()[cup]["centre"], solve), 3, bottle,
+                                     "pour", "no reachable pouring sequence over the cup", about=cup) or plans
         errors, chosen = [], None
         for _, W_up, W_pour in plans:
             try:

@@ -170,7 +170,8 @@ class PerceivedWorld:
         p = np.asarray(self.robot.base_pose(), float)
         if self._odo_pose is not None:
             d = p - self._odo_pose
-            self._odo += float(np.hypot(d[0], d[1])) + BASE_DRIFT_TURN_RADIUS_M * abs(math.remainder(d[2], 2 * math.pi))
+            turn = abs(math.remainder(d[2], 2 * math.pi))
+            self._odo += float(np.hypot(d[0], d[1])) + BASE_DRIFT_TURN_RADIUS_M * turn
         self._odo_pose = p
         return self._odo
 
@@ -269,10 +270,11 @@ class PerceivedWorld:
         o = self.model.objects[name]
         held = self._held[0] if self._held is not None else None
         out = []
+        c = np.asarray(o["centre"][:2], float)
         for n, other in self.model.objects.items():
-            if (n == name or n == held or n in self._located or n in self.model.moved or o.get("table") is None
+            if (n in (name, held) or n in self._located or n in self.model.moved or o.get("table") is None
                     or other.get("table") != o.get("table")
-                    or float(np.hypot(*(np.asarray(other["centre"][:2]) - np.asarray(o["centre"][:2])))) > NEIGHBOUR_SHIFT_M):
+                    or float(np.hypot(*(np.asarray(other["centre"][:2], float) - c))) > NEIGHBOUR_SHIFT_M):
                 continue
             T = np.asarray(other["T_map_obj"], float).copy()
             T[:2, 3] += shift

@@ -36,7 +36,8 @@ from tamma_lerobot.robots.mobile_panda.geometry import (
     BASE_LOCALISATION_SIGMA_M,
 )
 
-TURN_RADIUS_M = BASE_DRIFT_TURN_RADIUS_M  # a turn in place of 1 rad drifts the estimate as much as driving this far
+#: a turn in place of 1 rad drifts the estimate as much as driving this far
+TURN_RADIUS_M = BASE_DRIFT_TURN_RADIUS_M
 
 
 @dataclass(frozen=True)

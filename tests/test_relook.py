@@ -418,7 +418,7 @@ def test_a_look_s_shift_moves_the_scan_placed_neighbours_on_its_table():
                                    "centre": np.asarray(o["centre"], float) + [*off, 0.0]}
         world = PerceivedWorld(WorldModel(objects=beliefs), robot=None, look_radius_m=SPREAD)
         key = {b.split("#")[0]: b for b in beliefs}
-        world._located[key["red_car"]] = 0.0  # found by an earlier look: stays
+        world._located_odo_m[key["red_car"]] = 0.0  # found by an earlier look: stays
         cube = gt["blue_cube"]
         view = _view(sim, look_poses(cube["centre"], _base_beside(cube, tables))[0], np.random.default_rng(3))
         out = world.look(key["blue_cube"], view)
@@ -460,7 +460,7 @@ def test_a_located_position_goes_stale_as_the_base_drives():
                                                           "T_map_obj": T, "centre": np.array([0.0, 0.0, 0.025]),
                                                           "table": "t"}}), robot, look_radius_m=SPREAD)
     assert world.position_spread_m("cube#0") == SPREAD  # from the scan
-    world._located["cube#0"] = world.odometer_m()  # as a look does
+    world._located_odo_m["cube#0"] = world.odometer_m()  # as a look does
     assert world.position_spread_m("cube#0") == pytest.approx(LOCATED_SPREAD_M)
     for x in (0.5, 1.0, 1.5):  # drive 1.5 m out ...
         robot.pose = (x, 0.0, 0.0)

@@ -344,7 +344,7 @@ def test_a_bottle_put_down_to_look_keeps_clear_of_the_cup_it_is_about_to_pour_in
         assert float(segment_point_distance(xy_arm, cup["T_map_obj"][:2, 3], p)[0]) >= spread  # off the camera's line
     assert float(np.linalg.norm(spots[0] - ahead)) < 0.5  # still within the arm's reach
 
-    runner.world._located["cup"] = runner.world.odometer_m()  # as World.look does when it finds it
+    runner.world._located_odo_m["cup"] = runner.world.odometer_m()  # as World.look does when it finds it
     assert runner.position_spread_m("cup") == LOCATED_SPREAD_M
     near = runner._spots_before_arm("table_a", "bottle", clear_of="cup", n=1)[0]
     assert gap(near) < 0.03 + spread

@@ -130,6 +130,7 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
         hole, why_hole = _complete_hole_near(view, depth, category, colour, c, radius_m + half)
     if hole is not None:
         mask, depth, filled, match, seen_colour = hole
+        seeds = [(mask, seen_colour)]
     elif not regions:
         raise LookError(f"nothing stands within {radius_m + half:.2f} m of the believed {colour or ''} "
                         f"{category} in the wrist view{why_hole}")
@@ -151,8 +152,10 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
             return footprint(r[2]) > longest or top_seen < LOW_TOP_SHARE * float(size[2])
 
         ranked = sorted(matches, key=lambda r: (unlike(r), r[1]))
-        seeds = []
+        seeds = []  # (mask, colour name) of the object grown from a region; two are ever fitted
         for seed in ranked:
+            if len(seeds) == 2:
+                break
             if any((seed[2] & m).any() for m, _ in seeds):
                 continue
             mask = seed[2].copy()
@@ -166,10 +169,8 @@ def locate_in_view(view, category: str, colour: str | None, centre, size, suppor
     # a completed hole's size is no measurement: its outline holds the D435's edge dropout and stereo
     # shadow (2-4 px at 0.4 m), so the prior's template is ~30 % wide and its centre behind the glass;
     # the front surface, anchored at the foot, is right (the room's bottle: median error 11 -> 5.6 mm)
-    if hole is not None:
-        seeds = [(mask, seen_colour)]
     best = None
-    for mask, seen_colour in seeds[:2]:
+    for mask, seen_colour in seeds:
         est = estimate_pose(category=category, depth=depth, intrinsics=view.intrinsics,
                             T_map_cam=T_map_cam, mask=mask, plane=plane, estimate_size=hole is None)
         if best is None or est.score > best[0].score:

@@ -156,7 +156,7 @@ class PerceivedWorld:
         self.look_radius_m, self.look_min_score = float(look_radius_m), float(look_min_score)
         self._held: tuple[str, np.ndarray] | None = None  # name, T_tcp_obj
         # found by a look or put down by the robot since the scan: the odometer reading (m) then
-        self._located: dict[str, float] = {}
+        self._located_odo_m: dict[str, float] = {}
         self._odo, self._odo_pose = 0.0, None
         if pour_source is not None:
             model.liquid.setdefault(pour_source, 300.0)
@@ -205,9 +205,9 @@ class PerceivedWorld:
         difference of two errors ``ds`` of driving apart, ``look_radius_m * sqrt(1 - exp(-ds / D))``
         (``D = BASE_DRIFT_DECORRELATION_M``; dev tidy-up room 505: a cube found by a look was 94 mm
         off after the base had driven 3 m and turned)."""
-        if name not in self._located:
+        if name not in self._located_odo_m:
             return self.look_radius_m
-        ds = max(0.0, self.odometer_m() - self._located[name])
+        ds = max(0.0, self.odometer_m() - self._located_odo_m[name])
         drift = self.look_radius_m * math.sqrt(1.0 - math.exp(-ds / BASE_DRIFT_DECORRELATION_M))
         return min(self.look_radius_m, float(math.hypot(LOCATED_SPREAD_M, drift)))
 
@@ -256,28 +256,31 @@ class PerceivedWorld:
             return {**out, "found": False, "why_not": f"fit {est.score:.2f} < {self.look_min_score}"}
         if float(np.hypot(*shift)) > self.look_radius_m:
             return {**out, "found": False, "why_not": f"{out['shift_mm']:.0f} mm from the belief"}
+        neighbours = self._shift_neighbours(name, shift)  # first: distances in the scan's frame
         T_new = T.copy()
         T_new[:2, 3] += shift
         self.model.set_pose(name, T_new)
-        self._located[name] = self.odometer_m()
-        neighbours = self._shift_neighbours(name, shift)
+        self._located_odo_m[name] = self.odometer_m()
         return {**out, "found": True, "moved_mm": out["shift_mm"], "neighbours_moved": neighbours}
 
-    def _shift_neighbours(self, name: str, shift) -> list[str]:
-        """Move the objects of ``name``'s table within ``NEIGHBOUR_SHIFT_M`` of it, placed by the scan
-        alone (no look, not put down by the robot, not held), by a look's ``shift`` (module docstring).
-        Returns their names."""
+    def _shift_neighbours(self, name: str, shift_xy_m) -> list[str]:
+        """Move the objects of ``name``'s table within ``NEIGHBOUR_SHIFT_M`` of where it is believed,
+        placed by the scan alone (no look, not put down by the robot, not held), by a look's
+        ``shift_xy_m`` (map frame; module docstring). Returns their names."""
         o = self.model.objects[name]
+        table = o.get("table")
+        if table is None:
+            return []
         held = self._held[0] if self._held is not None else None
-        out = []
         c = np.asarray(o["centre"][:2], float)
+        out = []
         for n, other in self.model.objects.items():
-            if (n in (name, held) or n in self._located or n in self.model.moved or o.get("table") is None
-                    or other.get("table") != o.get("table")
-                    or float(np.hypot(*(np.asarray(other["centre"][:2], float) - c))) > NEIGHBOUR_SHIFT_M):
+            placed = n in (name, held) or n in self._located_odo_m or n in self.model.moved
+            far = float(np.hypot(*(np.asarray(other["centre"][:2], float) - c))) > NEIGHBOUR_SHIFT_M
+            if placed or far or other.get("table") != table:
                 continue
             T = np.asarray(other["T_map_obj"], float).copy()
-            T[:2, 3] += shift
+            T[:2, 3] += shift_xy_m
             self.model.set_pose(n, T)
             out.append(n)
         return out
@@ -318,7 +321,7 @@ class PerceivedWorld:
             T = pose(T[0, 3], T[1, 3], float(support_z), math.atan2(T[1, 0], T[0, 0]))
         self.model.set_pose(name, T)
         self.model.moved.add(name)
-        self._located[name] = self.odometer_m()
+        self._located_odo_m[name] = self.odometer_m()
 
     def on_poured(self, source: str, target: str) -> None:
         """The robot cannot weigh the target: after tilting the source to 140 deg and holding it there,
